@@ -1,14 +1,17 @@
 import gymnasium as gym
 import numpy as np
+import pytest
 import torch
 
 from lilac.agents.lilac import EpisodeEncoder, LILACAgent, LILACConfig
 from lilac.agents.sac import SACAgent, SACConfig, SoftActorCritic
 
 
-def test_encoder_takes_any_length_and_ignores_padding():
+@pytest.mark.parametrize("pool_hidden", [[], [16]], ids=["linear-head", "mlp-head"])
+def test_encoder_takes_any_length_and_ignores_padding(pool_hidden):
     torch.manual_seed(0)
-    encoder = EpisodeEncoder(6, [16, 16], 4)
+    encoder = EpisodeEncoder(6, [16, 16], 4, pool_hidden)
+    assert len([m for m in encoder.head.modules() if isinstance(m, torch.nn.Linear)]) == len(pool_hidden) + 1
     short = torch.randn(1, 5, 6)
     padded = torch.cat([short, torch.randn(1, 9, 6) * 100.0], dim=1)
     mask = torch.cat([torch.ones(1, 5), torch.zeros(1, 9)], dim=1)

@@ -15,9 +15,13 @@ Parts and the choices where the paper is silent:
 
 - Inference network q_phi(z | tau): an MLP over each transition (s, a, r, s'), averaged over the
   episode's valid steps (a masked mean, so any length works, e.g. a killed run's partial
-  episode), then a linear head to a diagonal Gaussian. The mean makes the posterior invariant to
-  the order of transitions, which suits a task that is fixed within an episode, and lets an update
-  encode ``context_steps`` transitions drawn from each episode rather than all of them.
+  episode), then a head to a diagonal Gaussian: linear by default, an MLP with
+  ``encoder_pool_hidden`` (a DeepSets encoder, strictly more expressive: inferring a reaching goal
+  from (s, r) pairs is a trilateration whose coefficients are episode means, which a linear map of
+  mean features fits only in part; the README gives the measurements and why the default stays
+  linear). The mean makes the posterior invariant to the order of transitions, which suits a task
+  that is fixed within an episode, and lets an update encode ``context_steps`` transitions drawn
+  from each episode rather than all of them.
 - Decoder: an MLP over (s, a, z) predicting s' - s and r, a Gaussian whose scale is each output's
   running spread; J_dec is its negative log-likelihood per transition, on the same ``batch_size``
   transitions as J_Q and J_pi. The encoder's and decoder's inputs are standardised by running
@@ -66,6 +70,7 @@ class LILACConfig(SACConfig):
 
     latent_dim: int = hp(8, "size of the task latent z (Appendix B: 8 for Sawyer and Open World, 40 otherwise)")
     encoder_hidden: list = hp([64, 64], "hidden widths of the per-transition inference network")
+    encoder_pool_hidden: list = hp([], "hidden widths of the inference head after the mean over time ([]: linear)")
     decoder_hidden: list = hp([64, 64], "hidden widths of the decoder")
     prior_hidden: int = hp(128, "LSTM width of the prior")
     lr_encoder: float = hp(3e-4, "inference network learning rate")
@@ -91,12 +96,13 @@ class LILACConfig(SACConfig):
 
 
 class EpisodeEncoder(nn.Module):
-    """q_phi(z | tau): per-transition features, a masked mean over time, a Gaussian head."""
+    """q_phi(z | tau): per-transition features, a masked mean over time, an MLP to a Gaussian."""
 
-    def __init__(self, transition_dim: int, hidden: list[int], latent_dim: int):
+    def __init__(self, transition_dim: int, hidden: list[int], latent_dim: int, pool_hidden: list[int]):
         super().__init__()
         self.features = nn.Sequential(mlp(transition_dim, hidden[:-1], hidden[-1]), nn.ReLU())
-        self.head = nn.Linear(hidden[-1], 2 * latent_dim)
+        # A bare Linear when there is no hidden layer keeps the parameter names of earlier checkpoints.
+        self.head = mlp(hidden[-1], pool_hidden, 2 * latent_dim) if pool_hidden else nn.Linear(hidden[-1], 2 * latent_dim)
 
     def transition_features(self, transitions: torch.Tensor) -> torch.Tensor:
         return self.features(transitions)
@@ -206,7 +212,8 @@ class LILACAgent(OffPolicyAgent):
             config.replay_capacity, self.obs_dim, action_dim,
             episode_extras={"h": config.prior_hidden, "c": config.prior_hidden}), seed)
         self.sac = SoftActorCritic(self.obs_dim + latent, action_space, config)
-        self.encoder = EpisodeEncoder(2 * self.obs_dim + action_dim + 1, list(config.encoder_hidden), latent)
+        self.encoder = EpisodeEncoder(2 * self.obs_dim + action_dim + 1, list(config.encoder_hidden), latent,
+                                      list(config.encoder_pool_hidden))
         self.decoder = Decoder(self.obs_dim, action_dim, latent, list(config.decoder_hidden))
         self.prior = LatentPrior(latent, config.prior_hidden)
         self.optimizer = make_adam(self.sac.param_groups(config) + [

@@ -1,0 +1,212 @@
+"""Where a LILAC run's pipeline breaks: latent inference, latent prediction, or the policy's use of z.
+
+For each LILAC run folder (its ``checkpoint.pt``, ``config.json`` and ``episodes.csv``; the folder
+itself is not modified), this measures:
+
+- ``returns``: mean return over ``--episodes`` fresh episodes continuing the lifetime (deterministic
+  actions), acting with three latents: the prior's mean (how LILAC acts), the *hindsight* posterior
+  mean of the same task (encoded from the prior-latent episode just played, then that task replayed
+  with it), and z = 0. If hindsight is no better than z = 0, the policy has not learned to use a
+  correct latent, whatever the prior does.
+- ``task_probe_r2``: how well the posterior means of the stored episodes (current encoder) determine
+  the true task parameters (the ``task_*`` columns that vary), held out: a linear probe and a
+  5-nearest-neighbour probe fitted on a random half, scored on the other half.
+- ``goal_trilateration_r2`` (reaching tasks, whose observation is the position s and reward
+  -||s' - g||): the goal solved from each
+  stored episode's (s', r) by linear least squares, against the true goal. It says whether the
+  episodes carry the task at all, so a low task probe is the encoder's fault, not the data's.
+- ``prior_r2_by_phase``: R^2 of the prior's predicted latent mean against the coming episode's
+  posterior mean over training, from ``episodes.csv`` in ``--phases`` consecutive chunks.
+
+    python benchmarks/diagnose_lilac.py runs/bench/pointreach-50/lilac-s0 --out results/diagnosis.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from lilac.agents.config import to_dict
+from lilac.agents.lilac import LILACAgent, transition_rows
+from lilac.presets import resolve_config
+from lilac.train import CHECKPOINT_NAME, RunSpec, Trainer, atomic_write_bytes, config_fingerprint
+
+
+def load_run(folder: Path, scratch: Path) -> Trainer:
+    """The run's trainer restored from its checkpoint, working on a copy of the folder."""
+    copy = scratch / folder.name
+    shutil.copytree(folder, copy)
+    config = json.loads((copy / "config.json").read_text())
+    if config["algo"] != "lilac":
+        raise SystemExit(f"{folder} is a {config['algo']!r} run; this diagnosis reads LILAC runs")
+    upgrade_copy(copy, config)
+    spec = RunSpec(env_id=config["env_id"], algo="lilac", seed=config["seed"], total_steps=config["total_steps"],
+                   out=copy, env_kwargs=config["env_kwargs"], overrides=config["hyperparameters"],
+                   progress=False, tensorboard=False)
+    return Trainer(spec, resume=True)
+
+
+def upgrade_copy(copy: Path, config: dict) -> None:
+    """Give the copy of a run made before a hyperparameter existed that hyperparameter's default
+    (the behaviour it was trained with), so that the checkpoint loads."""
+    resolved = to_dict(resolve_config(config["env_id"], "lilac", config["hyperparameters"]))
+    if resolved == config["hyperparameters"]:
+        return
+    config["hyperparameters"] = resolved
+    (copy / "config.json").write_text(json.dumps(config))
+    state = torch.load(copy / CHECKPOINT_NAME, map_location="cpu", weights_only=False)
+    state["fingerprint"] = config_fingerprint(config)
+    torch.save(state, copy / CHECKPOINT_NAME)
+
+
+def play(trainer: Trainer, z: torch.Tensor, task_index: int) -> float:
+    """One episode of task ``task_index`` acting deterministically with latent ``z``; it stays in the
+    agent's recorder for encoding."""
+    env, agent = trainer.env.unwrapped, trainer.agent
+    obs, _ = env.reset(options={"task_index": task_index})
+    agent.recorder.clear()
+    episode_return = 0.0
+    while True:
+        with torch.no_grad():
+            action, _ = agent.sac.actor(torch.cat([torch.as_tensor(obs, dtype=torch.float32)[None], z], -1),
+                                        deterministic=True)
+        action = action[0].numpy()
+        next_obs, reward, terminated, truncated, _ = env.step(action)
+        agent.recorder.add(obs, action, reward, next_obs, terminated)
+        episode_return += float(reward)
+        obs = next_obs
+        if terminated or truncated:
+            return episode_return
+
+
+def returns_by_latent(trainer: Trainer, episodes: int) -> dict[str, float]:
+    agent: LILACAgent = trainer.agent
+    played = {"prior_mean": [], "hindsight_posterior": [], "zero": []}
+    for k in range(episodes):
+        task_index = trainer.episode + k + 1
+        with torch.no_grad():
+            prior, agent.prior_state = agent.prior(agent.previous_posterior, agent.prior_state)
+        z_prior = prior.mean[:, 0]
+        played["prior_mean"].append(play(trainer, z_prior, task_index))
+        z_posterior = agent.infer_episode().mean       # also feeds the prior of the next episode
+        played["hindsight_posterior"].append(play(trainer, z_posterior, task_index))
+        played["zero"].append(play(trainer, torch.zeros_like(z_posterior), task_index))
+    return {name: float(np.mean(values)) for name, values in played.items()}
+
+
+def r2(prediction: np.ndarray, target: np.ndarray) -> float:
+    return float(1.0 - ((prediction - target) ** 2).sum() / ((target - target.mean(0)) ** 2).sum())
+
+
+def held_out_probes(features: np.ndarray, targets: np.ndarray, seed: int = 0) -> dict[str, float]:
+    order = np.random.default_rng(seed).permutation(len(features))
+    train, test = order[: len(order) // 2], order[len(order) // 2:]
+    design = np.c_[features, np.ones(len(features))]
+    weights = np.linalg.lstsq(design[train], targets[train], rcond=None)[0]
+    distances = ((features[test, None] - features[None, train]) ** 2).sum(-1)
+    neighbours = np.argsort(distances, axis=1)[:, :5]
+    return {"linear": r2(design[test] @ weights, targets[test]),
+            "knn5": r2(targets[train][neighbours].mean(1), targets[test])}
+
+
+def read_rows(folder: Path) -> list[dict[str, str]]:
+    with open(folder / "episodes.csv", newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def varying_task_columns(rows: list[dict[str, str]]) -> list[str]:
+    columns = [c for c in rows[0] if c.startswith("task_") and c != "task_index"]
+    return [c for c in columns if len({rows[i][c] for i in range(len(rows))}) > 1]
+
+
+def replay_analysis(trainer: Trainer, rows: list[dict[str, str]]) -> dict[str, float | dict[str, float]]:
+    agent: LILACAgent = trainer.agent
+    positions = list(range(agent.replay.num_episodes))
+    batch = agent.replay.gather_episodes(positions)
+    transitions, _ = transition_rows(batch.obs, batch.action, batch.reward, batch.next_obs)
+    with torch.no_grad():
+        means = agent.encoder(agent.scales.transition(transitions), batch.mask).mean.numpy()
+    by_episode = {int(r["episode"]): r for r in rows}
+    stored = [by_episode[n] for n in agent.replay.episode_numbers(positions)]
+    columns = varying_task_columns(rows)
+    task = np.array([[float(r[c]) for c in columns] for r in stored])
+    result: dict[str, float | dict[str, float]] = {"episodes": len(positions),
+                                                   "task_probe_r2": held_out_probes(means, task)}
+    goal = [c for c in columns if c.startswith("task_goal_")]
+    goal_size = len([c for c in rows[0] if c.startswith("task_goal_")])
+    if goal and batch.next_obs.shape[-1] == goal_size:  # the observation is the position the goal lives in
+        result["goal_trilateration_r2"] = trilateration_r2(batch, np.array([[float(r[c]) for c in goal]
+                                                                             for r in stored]), columns, goal)
+    return result
+
+
+def trilateration_r2(batch, goals: np.ndarray, columns: list[str], goal_columns: list[str]) -> float:
+    """r^2 = |s'|^2 - 2 s'.g + |g|^2 is linear in (g, |g|^2): solve it per episode."""
+    full_goal = np.array([int(c.rsplit("_", 1)[1]) for c in goal_columns])
+    solved = []
+    for e in range(batch.obs.shape[0]):
+        valid = batch.mask[e].bool()
+        s, r = batch.next_obs[e][valid].numpy().astype(np.float64), batch.reward[e][valid].numpy().astype(np.float64)
+        design = np.c_[-2.0 * s, np.ones(len(s))]
+        solution = np.linalg.lstsq(design, r ** 2 - (s ** 2).sum(1), rcond=None)[0]
+        solved.append(solution[full_goal])
+    return r2(np.array(solved), goals)
+
+
+def prior_r2_by_phase(rows: list[dict[str, str]], phases: int) -> list[dict[str, float]]:
+    prior_columns = [c for c in rows[0] if c.startswith("prior_mean_")]
+    posterior_columns = [c for c in rows[0] if c.startswith("posterior_mean_")]
+    prior = np.array([[float(r[c]) for c in prior_columns] for r in rows])
+    posterior = np.array([[float(r[c]) for c in posterior_columns] for r in rows])
+    returns = np.array([float(r["return"]) for r in rows])
+    chunk = max(1, len(rows) // phases)
+    return [{"first_episode": start + 1, "last_episode": min(start + chunk, len(rows)),
+             "mean_return": float(returns[start:start + chunk].mean()),
+             "prior_r2": r2(prior[start:start + chunk], posterior[start:start + chunk])}
+            for start in range(0, chunk * phases, chunk) if start < len(rows)]
+
+
+def diagnose(folder: Path, episodes: int, phases: int, seed: int) -> dict:
+    torch.manual_seed(seed)
+    torch.set_num_threads(1)
+    rows = read_rows(folder)
+    with tempfile.TemporaryDirectory() as scratch:
+        trainer = load_run(folder, Path(scratch))
+        try:
+            result = {"run": str(folder), "env_id": trainer.config["env_id"], "episodes_lived": trainer.episode,
+                      "env_steps": trainer.env_steps, **replay_analysis(trainer, rows),
+                      "returns": returns_by_latent(trainer, episodes),
+                      "prior_r2_by_phase": prior_r2_by_phase(rows, phases)}
+        finally:
+            trainer.env.close()
+    return result
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("runs", nargs="+", type=Path, help="LILAC run folders")
+    parser.add_argument("--episodes", type=int, default=25, help="fresh episodes per latent")
+    parser.add_argument("--phases", type=int, default=8, help="chunks of training for the prior's R^2")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, help="write the diagnoses as JSON here")
+    args = parser.parse_args()
+    results = [diagnose(folder, args.episodes, args.phases, args.seed) for folder in args.runs]
+    for result in results:
+        probe = result["task_probe_r2"]
+        print(f"{result['run']}: returns {result['returns']}; task probe linear {probe['linear']:.2f} "
+              f"knn {probe['knn5']:.2f}; trilateration {result.get('goal_trilateration_r2', float('nan')):.2f}; "
+              f"prior R2 by phase {[round(p['prior_r2'], 2) for p in result['prior_r2_by_phase']]}")
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_bytes(args.out, json.dumps(results, indent=2).encode())
+
+
+if __name__ == "__main__":
+    main()
