@@ -33,10 +33,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from lilac.agents.config import to_dict
 from lilac.agents.lilac import LILACAgent, transition_rows
-from lilac.presets import resolve_config
-from lilac.train import CHECKPOINT_NAME, RunSpec, Trainer, atomic_write_bytes, config_fingerprint
+from lilac.train import RunSpec, Trainer, atomic_write_bytes
 
 
 def load_run(folder: Path, scratch: Path) -> Trainer:
@@ -46,24 +44,10 @@ def load_run(folder: Path, scratch: Path) -> Trainer:
     config = json.loads((copy / "config.json").read_text())
     if config["algo"] != "lilac":
         raise SystemExit(f"{folder} is a {config['algo']!r} run; this diagnosis reads LILAC runs")
-    upgrade_copy(copy, config)
     spec = RunSpec(env_id=config["env_id"], algo="lilac", seed=config["seed"], total_steps=config["total_steps"],
                    out=copy, env_kwargs=config["env_kwargs"], overrides=config["hyperparameters"],
                    progress=False, tensorboard=False)
     return Trainer(spec, resume=True)
-
-
-def upgrade_copy(copy: Path, config: dict) -> None:
-    """Give the copy of a run made before a hyperparameter existed that hyperparameter's default
-    (the behaviour it was trained with), so that the checkpoint loads."""
-    resolved = to_dict(resolve_config(config["env_id"], "lilac", config["hyperparameters"]))
-    if resolved == config["hyperparameters"]:
-        return
-    config["hyperparameters"] = resolved
-    (copy / "config.json").write_text(json.dumps(config))
-    state = torch.load(copy / CHECKPOINT_NAME, map_location="cpu", weights_only=False)
-    state["fingerprint"] = config_fingerprint(config)
-    torch.save(state, copy / CHECKPOINT_NAME)
 
 
 def play(trainer: Trainer, z: torch.Tensor, task_index: int) -> float:

@@ -3,8 +3,9 @@
 import json
 
 import pytest
+import torch
 
-from lilac.train import CHECKPOINT_NAME, NonFiniteLossError, RunError, train
+from lilac.train import CHECKPOINT_NAME, NonFiniteLossError, RunError, config_fingerprint, train
 from tests.runs import point_reach_spec, rows
 
 SMALL = {"hidden": [16, 16], "random_steps": 50, "learning_starts": 50, "batch_size": 16}
@@ -89,6 +90,26 @@ def test_mismatched_resume_is_refused(tmp_path):
     spec = small_spec(tmp_path, "sac", total_steps=50)
     train(spec)
     spec.seed = 9
+    with pytest.raises(RunError, match="different"):
+        train(spec, resume=True)
+
+
+def test_run_older_than_a_hyperparameter_resumes_with_its_default(tmp_path):
+    whole = rows(train(small_spec(tmp_path, "lilac", "whole")))
+    spec = small_spec(tmp_path, "lilac", "older", stop_after_episodes=5)
+    train(spec)
+    # As a version without ``encoder_pool_hidden`` would have written it (its default, [], is the old
+    # behaviour), with the checkpoint fingerprinted by that configuration.
+    stored = json.loads((spec.out / "config.json").read_text())
+    del stored["hyperparameters"]["encoder_pool_hidden"]
+    (spec.out / "config.json").write_text(json.dumps(stored))
+    checkpoint = torch.load(spec.out / CHECKPOINT_NAME, weights_only=False)
+    checkpoint["fingerprint"] = config_fingerprint(stored)
+    torch.save(checkpoint, spec.out / CHECKPOINT_NAME)
+    spec.stop_after_episodes = None
+    train(spec, resume=True)
+    assert rows(spec.out) == whole
+    spec.overrides = {**SMALL_LILAC, "encoder_pool_hidden": [8]}
     with pytest.raises(RunError, match="different"):
         train(spec, resume=True)
 

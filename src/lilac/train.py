@@ -97,6 +97,16 @@ def config_fingerprint(config: Mapping[str, Any]) -> str:
     return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()
 
 
+def with_current_defaults(config: Mapping[str, Any]) -> dict[str, Any]:
+    """A stored configuration with any hyperparameter it predates filled in with its default, the
+    behaviour the run was trained with (a new hyperparameter's default keeps the old behaviour)."""
+    try:
+        hyper = to_dict(resolve_config(config["env_id"], config["algo"], config["hyperparameters"]))
+    except (ValueError, TypeError) as error:
+        raise RunError(f"the stored configuration no longer resolves: {error}") from None
+    return {**config, "hyperparameters": hyper}
+
+
 def validate_spec(spec: RunSpec) -> None:
     algorithm(spec.algo)
     if spec.env_id not in gym.registry:
@@ -247,14 +257,16 @@ class Trainer:
         config, hyper = build_config(spec)
         if resume:
             stored = json.loads((self.out / "config.json").read_text())
-            if config_fingerprint(stored) != config_fingerprint(config):
+            if config_fingerprint(with_current_defaults(stored)) != config_fingerprint(config):
                 raise RunError(f"--resume with a configuration different from {self.out}/config.json; "
                                f"pass the same environment, algorithm, seed and hyperparameters")
             config["total_steps"] = spec.total_steps
+            # The run keeps its own config.json and fingerprint, so that its checkpoints stay its own.
+            self.fingerprint = config_fingerprint(stored)
         else:
             atomic_write_bytes(self.out / "config.json", json.dumps(config, indent=2).encode())
+            self.fingerprint = config_fingerprint(config)
         self.config = config
-        self.fingerprint = config_fingerprint(config)
         torch.set_num_threads(spec.threads)
         random.seed(spec.seed)
         np.random.seed(spec.seed)
