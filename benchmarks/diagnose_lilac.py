@@ -15,6 +15,11 @@ itself is not modified), this measures:
   -||s' - g||): the goal solved from each
   stored episode's (s', r) by linear least squares, against the true goal. It says whether the
   episodes carry the task at all, so a low task probe is the encoder's fault, not the data's.
+- ``prior_r2_stored_state`` / ``prior_r2_carried_state``: R^2 of the current prior's one-episode-ahead
+  prediction against the current posterior over the stored episodes, started from the LSTM state
+  stored with each episode (how training starts a window) or carried through the whole stored
+  sequence from a zero state (how acting carries it). A gap says the prior learned to read stale
+  stored states rather than its own.
 - ``prior_r2_by_phase``: R^2 of the prior's predicted latent mean against the coming episode's
   posterior mean over training, from ``episodes.csv`` in ``--phases`` consecutive chunks.
 
@@ -122,13 +127,24 @@ def replay_analysis(trainer: Trainer, rows: list[dict[str, str]]) -> dict[str, f
     columns = varying_task_columns(rows)
     task = np.array([[float(r[c]) for c in columns] for r in stored])
     result: dict[str, float | dict[str, float]] = {"episodes": len(positions),
-                                                   "task_probe_r2": held_out_probes(means, task)}
+                                                   "task_probe_r2": held_out_probes(means, task),
+                                                   **prior_r2_stored_and_carried(agent, batch, means)}
     goal = [c for c in columns if c.startswith("task_goal_")]
     goal_size = len([c for c in rows[0] if c.startswith("task_goal_")])
     if goal and batch.next_obs.shape[-1] == goal_size:  # the observation is the position the goal lives in
         result["goal_trilateration_r2"] = trilateration_r2(batch, np.array([[float(r[c]) for c in goal]
                                                                              for r in stored]), columns, goal)
     return result
+
+
+def prior_r2_stored_and_carried(agent: LILACAgent, batch, means: np.ndarray) -> dict[str, float]:
+    previous, coming = torch.as_tensor(means[:-1]), means[1:]
+    with torch.no_grad():
+        stored = (batch.extras["h"][1:].unsqueeze(0), batch.extras["c"][1:].unsqueeze(0))
+        from_stored, _ = agent.prior(previous.unsqueeze(1), stored)
+        carried, _ = agent.prior(previous.unsqueeze(0), agent.prior.initial_state())
+    return {"prior_r2_stored_state": r2(from_stored.mean[:, 0].numpy(), coming),
+            "prior_r2_carried_state": r2(carried.mean[0].numpy(), coming)}
 
 
 def trilateration_r2(batch, goals: np.ndarray, columns: list[str], goal_columns: list[str]) -> float:
@@ -185,7 +201,8 @@ def main() -> None:
     for result in results:
         probe = result["task_probe_r2"]
         print(f"{result['run']}: returns {result['returns']}; task probe linear {probe['linear']:.2f} "
-              f"knn {probe['knn5']:.2f}; trilateration {result.get('goal_trilateration_r2', float('nan')):.2f}; "
+              f"knn {probe['knn5']:.2f}; prior R2 stored state {result['prior_r2_stored_state']:.2f}, carried "
+              f"{result['prior_r2_carried_state']:.2f}; trilateration {result.get('goal_trilateration_r2', float('nan')):.2f}; "
               f"prior R2 by phase {[round(p['prior_r2'], 2) for p in result['prior_r2_by_phase']]}")
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)

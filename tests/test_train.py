@@ -10,7 +10,8 @@ from tests.runs import point_reach_spec, rows
 
 SMALL = {"hidden": [16, 16], "random_steps": 50, "learning_starts": 50, "batch_size": 16}
 SMALL_LILAC = {**SMALL, "latent_dim": 3, "encoder_hidden": [16], "decoder_hidden": [16], "prior_hidden": 8,
-               "episode_windows": 2, "window_length": 2, "beta1": "step:50:0:1", "beta2": "ramp:50:0:1e-3:1"}
+               "episode_windows": 2, "window_length": 2, "prior_burn_in": 1, "beta1": "step:50:0:1",
+               "beta2": "ramp:50:0:1e-3:1"}
 
 
 def small_spec(tmp_path, algo="lilac", name="run", **kwargs):

@@ -96,3 +96,18 @@ def test_within_episode_filter_moves_the_latent():
     for _ in range(4):
         agent.record(np.ones(3), np.ones(2), 1.0, np.ones(3), False, False, {})
     assert not torch.allclose(before, agent.z_act)
+
+
+def test_lilac_waits_for_burn_in_and_window_before_updating():
+    config = LILACConfig(hidden=[16], latent_dim=3, encoder_hidden=[8], decoder_hidden=[8], prior_hidden=8,
+                         random_steps=0, learning_starts=0, window_length=2, episode_windows=2, batch_size=8,
+                         prior_burn_in=3)
+    agent = LILACAgent(_space(3), _space(2), config, 0)
+    for episode in range(1, 8):
+        agent.begin_episode(np.zeros(3), {})
+        for _ in range(4):
+            agent.record(np.zeros(3), agent.act(np.zeros(3, np.float32)), 0.0, np.zeros(3), False, False, {})
+        metrics = agent.end_episode(episode)
+        # burn-in 3 + window 2 + the episode before = 6 stored episodes before the first update
+        assert bool(metrics) == (episode >= 6), episode
+    assert np.isfinite(metrics["kl"])

@@ -77,7 +77,8 @@ class LILACConfig(SACConfig):
     lr_decoder: float = hp(3e-4, "decoder learning rate")
     lr_prior: float = hp(3e-4, "prior LSTM learning rate")
     episode_windows: int = hp(4, "windows of consecutive episodes sampled per gradient step")
-    window_length: int = hp(4, "episodes per window (truncated backpropagation length of the prior)")
+    window_length: int = hp(4, "episodes per window whose prior predictions J_KL scores")
+    prior_burn_in: int = hp(0, "episodes the prior runs over before a window's scored ones, refreshing the stored LSTM state")
     context_steps: int = hp(32, "transitions drawn from each sampled episode for the inference network")
     beta1: str = hp("step:10000:0:1", "weight of J_Q's gradient into the encoder, by gradient step")
     beta2: str = hp("ramp:10000:0:1e-6:1", "weight of J_KL's gradient into the encoder, by gradient step")
@@ -92,6 +93,8 @@ class LILACConfig(SACConfig):
                      "context_steps"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.prior_burn_in < 0:
+            raise ValueError(f"prior_burn_in must be >= 0, got {self.prior_burn_in}")
         WeightSchedule(self.beta1), WeightSchedule(self.beta2)
 
 
@@ -273,7 +276,8 @@ class LILACAgent(OffPolicyAgent):
         count = self.store_episode(episode, extras={"h": self.episode_state[0][0, 0],
                                                     "c": self.episode_state[1][0, 0]})
         metrics = MetricAccumulator()
-        if self.replay.num_episodes > self.config.window_length:  # a window needs its episode before
+        # A window needs its burn-in, its scored episodes and the episode before them.
+        if self.replay.num_episodes > self.config.prior_burn_in + self.config.window_length:
             for _ in range(count):
                 metrics.add(self.update())
         return metrics.means()
@@ -293,22 +297,27 @@ class LILACAgent(OffPolicyAgent):
     def update(self) -> dict[str, torch.Tensor]:
         config = self.config
         beta1, beta2 = self.beta1(self.gradient_steps), self.beta2(self.gradient_steps)
-        batch, span = self.replay.sample_windows(config.episode_windows, config.window_length, self.generator)
+        burn_in = config.prior_burn_in
+        batch, span = self.replay.sample_windows(config.episode_windows, burn_in + config.window_length,
+                                                 self.generator)
         batch = subsample_steps(batch, config.context_steps, self.generator)
         transitions, targets = transition_rows(batch.obs, batch.action, batch.reward, batch.next_obs)
         posterior = self.encoder(self.scales.transition(transitions), batch.mask)
         z = posterior.rsample()                                             # (windows * span, latent)
 
-        # J_KL over each window: the prior starts from the LSTM state stored with the window's first
-        # episode and is fed the previous episode's posterior sample.
+        # J_KL over each window: the prior starts from the LSTM state stored with the window's second
+        # episode when the agent acted in it, is fed each previous episode's posterior sample, and is
+        # scored after its first ``burn_in`` predictions, by which time the stored state (computed by
+        # older weights from older posteriors) has been rewritten by the current ones.
         windows = config.episode_windows
         z_seq = z.reshape(windows, span, -1)
         start = (batch.extras["h"].reshape(windows, span, -1)[:, 1].unsqueeze(0).contiguous(),
                  batch.extras["c"].reshape(windows, span, -1)[:, 1].unsqueeze(0).contiguous())
         prior, _ = self.prior(z_seq[:, :-1].detach(), start)
-        q_window = DiagGaussian(*(scale_gradient(t.reshape(windows, span, -1)[:, 1:], beta2)
+        prior = DiagGaussian(prior.mean[:, burn_in:], prior.log_std[:, burn_in:])
+        q_window = DiagGaussian(*(scale_gradient(t.reshape(windows, span, -1)[:, burn_in + 1:], beta2)
                                   for t in (posterior.mean, posterior.log_std)))
-        lengths = batch.lengths.reshape(windows, span)[:, 1:]
+        lengths = batch.lengths.reshape(windows, span)[:, burn_in + 1:]
         kl_loss = (kl_divergence(q_window, prior) / lengths).mean()
 
         # One batch of transitions from those episodes, each with its episode's z, serves J_dec,
