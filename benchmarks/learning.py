@@ -35,7 +35,7 @@ def run_command(args: argparse.Namespace, algo: str, seed: int, folder: Path) ->
         key, _, value = assignment.partition("=")
         owner, _, name = key.rpartition(":")
         name = name.replace("-", "_")
-        if owner and owner != algo:
+        if owner and algo not in owner.split(","):
             continue
         if name in args.lilac_only and algo != "lilac":
             continue
@@ -121,7 +121,7 @@ def main() -> None:
     parser.add_argument("--total-steps", type=int, required=True)
     parser.add_argument("--env-kwargs", default="")
     parser.add_argument("--set", nargs="*", default=[],
-                        help="hyperparameters as name=value, or algo:name=value for one algorithm only")
+                        help="hyperparameters as name=value, or algo[,algo...]:name=value for those algorithms only")
     parser.add_argument("--lilac-only", nargs="*", default=[
         "latent_dim", "encoder_hidden", "decoder_hidden", "prior_hidden", "context_steps", "beta1", "beta2",
         "episode_windows", "window_length"], help=argparse.SUPPRESS)

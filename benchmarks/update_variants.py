@@ -1,0 +1,106 @@
+"""Levers on our SAC update's speed, measured: torch.compile, bf16 autocast, fused Adam.
+
+The same SAC update as ``benchmarks/throughput.py`` (HalfCheetah-v5, 2x256, batch 256, random-action
+replay), timed in process CPU time with one torch thread, in rounds that alternate between variants
+so that a busy machine weighs on them alike:
+
+- ``eager``: the update as shipped (one backward, foreach Adam);
+- ``compile``: the losses through ``torch.compile`` (inductor, default mode), compile time reported;
+- ``bf16``: the losses under ``torch.autocast("cpu", dtype=torch.bfloat16)`` (AMX matmuls where the
+  CPU has them; parameters and optimizer stay float32);
+- ``fused_adam``: ``torch.optim.Adam(fused=True)`` in place of foreach.
+
+    python benchmarks/update_variants.py --updates 200 --rounds 3 --out results/update_variants.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import platform
+import statistics
+import time
+from pathlib import Path
+
+import torch
+
+from throughput import ours
+
+
+def cpu_model() -> str:
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        return platform.processor()
+    flags = next((line for line in lines if line.startswith("flags")), "")
+    model = next((line.split(":", 1)[1].strip() for line in lines if line.startswith("model name")), "")
+    return f"{model} ({'with' if 'amx_bf16' in flags else 'without'} AMX-BF16)"
+
+
+def make_update(agent, loss_fn):
+    def update() -> None:
+        batch = agent.replay.sample_transitions(agent.config.batch_size, agent.generator)
+        agent.optimizer.zero_grad(set_to_none=True)
+        loss_fn(batch["obs"], batch["action"], batch["reward"], batch["next_obs"], batch["terminated"]).backward()
+        agent.optimizer.step()
+        agent.model.update_targets()
+    return update
+
+
+def variant(name: str):
+    """A fresh agent and its update function for one variant."""
+    agent, _ = ours("HalfCheetah-v5", "sac", {"hidden": [256, 256], "batch_size": 256}, 20)
+    if name == "fused_adam":
+        agent.optimizer = torch.optim.Adam([{"params": g["params"], "lr": g["lr"]}
+                                            for g in agent.optimizer.param_groups], fused=True)
+    precision = (lambda: torch.autocast("cpu", dtype=torch.bfloat16)) if name == "bf16" else contextlib.nullcontext
+
+    def total_loss(obs, action, reward, next_obs, terminated):
+        with precision():
+            losses = agent.model.losses(obs, action, reward, next_obs, terminated)
+            return losses["critic_loss"] + losses["actor_loss"] + losses["alpha_loss"]
+
+    return make_update(agent, torch.compile(total_loss) if name == "compile" else total_loss)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--updates", type=int, default=200, help="updates per round")
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--variants", nargs="+", default=["eager", "compile", "bf16", "fused_adam"])
+    parser.add_argument("--out", type=Path, default=Path("results/update_variants.json"))
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    updates, warmup_s = {}, {}
+    for name in args.variants:
+        updates[name] = variant(name)
+        start = time.perf_counter()
+        for _ in range(20):  # first calls: compilation, allocator, dispatch caches
+            updates[name]()
+        warmup_s[name] = round(time.perf_counter() - start, 1)
+    rates = {name: [] for name in args.variants}
+    for _ in range(args.rounds):
+        for name, update in updates.items():
+            start = time.process_time()
+            for _ in range(args.updates):
+                update()
+            rates[name].append(args.updates / (time.process_time() - start))
+    medians = {name: round(statistics.median(values), 1) for name, values in rates.items()}
+    report = {"command": f"python benchmarks/update_variants.py --updates {args.updates} --rounds {args.rounds} "
+                         f"--out {args.out}",
+              "machine": {"platform": platform.platform(), "processor": cpu_model(),
+                          "torch": torch.__version__, "torch_threads": 1},
+              "updates_per_cpu_s": medians, "rounds": rates, "warmup_20_updates_s": warmup_s,
+              "over_eager": {name: round(medians[name] / medians["eager"], 2) for name in medians}
+              if "eager" in medians else {}}
+    print(json.dumps(report, indent=2))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.out.with_name(f".{args.out.name}.tmp")
+    tmp.write_text(json.dumps(report, indent=2))
+    tmp.replace(args.out)
+
+
+if __name__ == "__main__":
+    main()
