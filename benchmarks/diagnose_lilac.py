@@ -20,6 +20,11 @@ itself is not modified), this measures:
   stored with each episode (how training starts a window) or carried through the whole stored
   sequence from a zero state (how acting carries it). A gap says the prior learned to read stale
   stored states rather than its own.
+- ``encoder_capacity`` (with ``--capacity-steps N``): fresh encoders of the run's architecture
+  trained for N steps by regression on the true task from each stored episode's transitions
+  (supervised, no decoder), with a linear head after the mean over time and with a one-layer MLP
+  head: train and held-out R^2. It separates what the architecture can represent from what the
+  ELBO makes it learn.
 - ``prior_r2_by_phase``: R^2 of the prior's predicted latent mean against the coming episode's
   posterior mean over training, from ``episodes.csv`` in ``--phases`` consecutive chunks.
 
@@ -38,7 +43,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from lilac.agents.lilac import LILACAgent, transition_rows
+from lilac.agents.lilac import EpisodeEncoder, LILACAgent, transition_rows
 from lilac.train import RunSpec, Trainer, atomic_write_bytes
 
 
@@ -160,6 +165,38 @@ def trilateration_r2(batch, goals: np.ndarray, columns: list[str], goal_columns:
     return r2(np.array(solved), goals)
 
 
+def encoder_capacity(trainer: Trainer, rows: list[dict[str, str]], steps: int, seed: int) -> dict[str, dict]:
+    agent: LILACAgent = trainer.agent
+    positions = list(range(agent.replay.num_episodes))
+    batch = agent.replay.gather_episodes(positions)
+    transitions, _ = transition_rows(batch.obs, batch.action, batch.reward, batch.next_obs)
+    inputs = agent.scales.transition(transitions)
+    by_episode = {int(r["episode"]): r for r in rows}
+    columns = varying_task_columns(rows)
+    task = torch.tensor([[float(by_episode[n][c]) for c in columns]
+                         for n in agent.replay.episode_numbers(positions)], dtype=torch.float32)
+    task = (task - task.mean(0)) / task.std(0)
+    order = torch.randperm(len(positions), generator=torch.Generator().manual_seed(seed))
+    train, test = order[: 3 * len(order) // 4], order[3 * len(order) // 4:]
+    hidden = list(agent.config.encoder_hidden)
+    results = {}
+    for name, pool_hidden in (("linear_head", []), ("mlp_head", [hidden[-1]])):
+        torch.manual_seed(seed)
+        encoder = EpisodeEncoder(inputs.shape[-1], hidden, task.shape[1], pool_hidden)
+        optimizer = torch.optim.Adam(encoder.parameters(), lr=1e-3)
+        generator = torch.Generator().manual_seed(seed)
+        for _ in range(steps):
+            pick = train[torch.randint(len(train), (32,), generator=generator)]
+            loss = (encoder(inputs[pick], batch.mask[pick]).mean - task[pick]).pow(2).mean()
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+        with torch.no_grad():
+            results[name] = {split: r2(encoder(inputs[idx], batch.mask[idx]).mean.numpy(), task[idx].numpy())
+                             for split, idx in (("train", train), ("held_out", test))}
+    return results
+
+
 def prior_r2_by_phase(rows: list[dict[str, str]], phases: int) -> list[dict[str, float]]:
     prior_columns = [c for c in rows[0] if c.startswith("prior_mean_")]
     posterior_columns = [c for c in rows[0] if c.startswith("posterior_mean_")]
@@ -173,7 +210,7 @@ def prior_r2_by_phase(rows: list[dict[str, str]], phases: int) -> list[dict[str,
             for start in range(0, chunk * phases, chunk) if start < len(rows)]
 
 
-def diagnose(folder: Path, episodes: int, phases: int, seed: int) -> dict:
+def diagnose(folder: Path, episodes: int, phases: int, seed: int, capacity_steps: int) -> dict:
     torch.manual_seed(seed)
     torch.set_num_threads(1)
     rows = read_rows(folder)
@@ -184,6 +221,8 @@ def diagnose(folder: Path, episodes: int, phases: int, seed: int) -> dict:
                       "env_steps": trainer.env_steps, **replay_analysis(trainer, rows),
                       "returns": returns_by_latent(trainer, episodes),
                       "prior_r2_by_phase": prior_r2_by_phase(rows, phases)}
+            if capacity_steps:
+                result["encoder_capacity"] = encoder_capacity(trainer, rows, capacity_steps, seed)
         finally:
             trainer.env.close()
     return result
@@ -195,15 +234,18 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=25, help="fresh episodes per latent")
     parser.add_argument("--phases", type=int, default=8, help="chunks of training for the prior's R^2")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--capacity-steps", type=int, default=0,
+                        help="also fit fresh encoders to the true task for this many steps (0: skip)")
     parser.add_argument("--out", type=Path, help="write the diagnoses as JSON here")
     args = parser.parse_args()
-    results = [diagnose(folder, args.episodes, args.phases, args.seed) for folder in args.runs]
+    results = [diagnose(folder, args.episodes, args.phases, args.seed, args.capacity_steps) for folder in args.runs]
     for result in results:
         probe = result["task_probe_r2"]
         print(f"{result['run']}: returns {result['returns']}; task probe linear {probe['linear']:.2f} "
               f"knn {probe['knn5']:.2f}; prior R2 stored state {result['prior_r2_stored_state']:.2f}, carried "
               f"{result['prior_r2_carried_state']:.2f}; trilateration {result.get('goal_trilateration_r2', float('nan')):.2f}; "
-              f"prior R2 by phase {[round(p['prior_r2'], 2) for p in result['prior_r2_by_phase']]}")
+              f"prior R2 by phase {[round(p['prior_r2'], 2) for p in result['prior_r2_by_phase']]}"
+              + (f"; encoder capacity {result['encoder_capacity']}" if "encoder_capacity" in result else ""))
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_bytes(args.out, json.dumps(results, indent=2).encode())
