@@ -31,7 +31,11 @@ Parts and the choices where the paper is silent:
   episode's posterior (treated as data: no gradient into the encoder through the prior's input).
   It trains on windows of consecutive episodes by truncated backpropagation, each window starting
   from the LSTM state stored with its first episode when the agent acted in it, so the cost of an
-  update does not grow with the number of episodes lived. J_dec and J_KL are both per transition
+  update does not grow with the number of episodes lived. With ``prior_burn_in`` B, a window is B
+  episodes longer and only its last ``window_length`` predictions are scored: the stored state was
+  computed by older weights from older posteriors, and a prior trained only from such states
+  predicts well from them and poorly from the state it carries while acting (measured in the
+  README); B steps of the current LSTM rewrite the state first (R2D2's burn-in). J_dec and J_KL are both per transition
   (the KL of an episode divided by its length), keeping the ELBO's relative weighting and the
   scale of J_Q.
 - beta1 weighs the critic's gradient into the encoder, beta2 the KL's gradient into the encoder
