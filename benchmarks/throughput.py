@@ -24,6 +24,7 @@ import torch
 
 import lilac  # noqa: F401
 from lilac.presets import algorithm, resolve_config
+from lilac.train import atomic_write_bytes
 
 
 def fill_with_random_episodes(agent, env, episodes: int, seed: int) -> None:
@@ -124,9 +125,7 @@ def main() -> None:
         "acting_steps_per_s": acting}
     print(json.dumps(report, indent=2))
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_name(f".{args.out.name}.tmp")
-    tmp.write_text(json.dumps(report, indent=2))
-    tmp.replace(args.out)
+    atomic_write_bytes(args.out, json.dumps(report, indent=2).encode())
 
 
 if __name__ == "__main__":

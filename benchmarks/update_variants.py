@@ -25,6 +25,8 @@ from pathlib import Path
 
 import torch
 
+from lilac.train import atomic_write_bytes
+
 from throughput import ours
 
 
@@ -89,7 +91,7 @@ def main() -> None:
             rates[name].append(args.updates / (time.process_time() - start))
     medians = {name: round(statistics.median(values), 1) for name, values in rates.items()}
     report = {"command": f"python benchmarks/update_variants.py --updates {args.updates} --rounds {args.rounds} "
-                         f"--out {args.out}",
+                         f"--variants {' '.join(args.variants)} --out {args.out}",
               "machine": {"platform": platform.platform(), "processor": cpu_model(),
                           "torch": torch.__version__, "torch_threads": 1},
               "updates_per_cpu_s": medians, "rounds": rates, "warmup_20_updates_s": warmup_s,
@@ -97,9 +99,7 @@ def main() -> None:
               if "eager" in medians else {}}
     print(json.dumps(report, indent=2))
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_name(f".{args.out.name}.tmp")
-    tmp.write_text(json.dumps(report, indent=2))
-    tmp.replace(args.out)
+    atomic_write_bytes(args.out, json.dumps(report, indent=2).encode())
 
 
 if __name__ == "__main__":
