@@ -35,9 +35,9 @@ Parts and the choices where the paper is silent:
   episodes longer and only its last ``window_length`` predictions are scored: the stored state was
   computed by older weights from older posteriors, and a prior trained only from such states
   predicts well from them and poorly from the state it carries while acting (measured in the
-  README); B steps of the current LSTM rewrite the state first (R2D2's burn-in). J_dec and J_KL are both per transition
-  (the KL of an episode divided by its length), keeping the ELBO's relative weighting and the
-  scale of J_Q.
+  README); B steps of the current LSTM rewrite the state first (R2D2's burn-in). J_dec and J_KL
+  are both per transition (the KL of an episode divided by its length), keeping the ELBO's
+  relative weighting and the scale of J_Q.
 - beta1 weighs the critic's gradient into the encoder, beta2 the KL's gradient into the encoder
   (our reading of Appendix B; the prior always gets J_KL at weight 1). Both are schedules over
   gradient steps.
@@ -103,7 +103,8 @@ class LILACConfig(SACConfig):
 
 
 class EpisodeEncoder(nn.Module):
-    """q_phi(z | tau): per-transition features, a masked mean over time, an MLP to a Gaussian."""
+    """q_phi(z | tau): per-transition features, a masked mean over time, a head (linear, or an MLP
+    with ``pool_hidden``) to a Gaussian."""
 
     def __init__(self, transition_dim: int, hidden: list[int], latent_dim: int, pool_hidden: list[int]):
         super().__init__()
