@@ -23,7 +23,13 @@ import sys
 import time
 from pathlib import Path
 
+from lilac.agents.lilac import LILACConfig
+from lilac.agents.sac import SACConfig
+
 FINAL_FRACTION = 0.1
+#: Settings given without an owner go to LILAC alone when only LILAC's config has them (SLAC takes its
+#: own model sizes from its presets).
+LILAC_ONLY = set(LILACConfig.__dataclass_fields__) - set(SACConfig.__dataclass_fields__)
 
 
 def run_command(args: argparse.Namespace, algo: str, seed: int, folder: Path) -> list[str]:
@@ -37,7 +43,7 @@ def run_command(args: argparse.Namespace, algo: str, seed: int, folder: Path) ->
         name = name.replace("-", "_")
         if owner and algo not in owner.split(","):
             continue
-        if name in args.lilac_only and algo != "lilac":
+        if name in LILAC_ONLY and algo != "lilac":
             continue
         command += [f"--{name.replace('_', '-')}", value]
     if (folder / "config.json").exists():
@@ -122,9 +128,6 @@ def main() -> None:
     parser.add_argument("--env-kwargs", default="")
     parser.add_argument("--set", nargs="*", default=[],
                         help="hyperparameters as name=value, or algo[,algo...]:name=value for those algorithms only")
-    parser.add_argument("--lilac-only", nargs="*", default=[
-        "latent_dim", "encoder_hidden", "decoder_hidden", "prior_hidden", "context_steps", "beta1", "beta2",
-        "episode_windows", "window_length"], help=argparse.SUPPRESS)
     parser.add_argument("--jobs", type=int, default=2, help="runs at a time (one core each)")
     parser.add_argument("--runs-dir", type=Path, default=None, help="where the full runs go (default runs/bench/<out>)")
     parser.add_argument("--out", type=Path, required=True)
@@ -134,7 +137,6 @@ def main() -> None:
     for assignment in args.set:
         if "=" not in assignment:
             parser.error(f"--set takes name=value, got {assignment!r}")
-    args.lilac_only = set(args.lilac_only)
     args.runs_dir = args.runs_dir or Path("runs/bench") / args.out.name
     folders = launch_all(args)
     summary = summarise(args, folders)
