@@ -196,6 +196,38 @@ def test_pretrains_once_then_updates_model_and_sac_together():
     assert not all(torch.equal(a, b) for a, b in zip(prior_before, agent.model.prior_z1.parameters()))
 
 
+def test_model_reads_observations_in_the_units_of_the_pretraining_data():
+    config = SLACConfig(**TINY, sequence_length=3, random_steps=0, learning_starts=8, batch_size=8,
+                        model_batch_size=4, pretrain_steps=1)
+    agent = SLACAgent(_space(2), _space(2), config, 0)
+    rng = np.random.default_rng(0)
+    for number in (1, 2):
+        agent.begin_episode(np.zeros(2), {})
+        for _ in range(6):
+            # Centimetre-scale positions around an offset, and one constant dimension.
+            obs = np.array([5.0 + 0.01 * rng.normal(), 3.0])
+            agent.record(obs, agent.act(obs), 0.5, obs, False, False, {})
+        agent.end_episode(number)
+    stored = agent.replay.stored("obs")
+    assert stored.shape == (12, 2)
+    torch.testing.assert_close(agent.model.obs_mean, stored.mean(0))
+    torch.testing.assert_close(agent.model.obs_std, stored.std(0, unbiased=False).clamp(min=1e-3))
+    # The same weights filtering raw observations in these units, or standardised ones in unit units.
+    obs, action = torch.randn(4, 4, 2) * agent.model.obs_std + agent.model.obs_mean, torch.randn(4, 3, 2)
+    unit = LatentModel(2, 2, config)
+    unit.load_state_dict({**agent.model.state_dict(), "obs_mean": torch.zeros(2), "obs_std": torch.ones(2)})
+    torch.manual_seed(1)
+    scaled = agent.model.filter(obs, action)
+    torch.manual_seed(1)
+    plain = unit.filter((obs - agent.model.obs_mean) / agent.model.obs_std, action)
+    torch.testing.assert_close(scaled.latent, plain.latent)
+    raw = SLACAgent(_space(2), _space(2), SLACConfig(**{**config.__dict__, "standardize_observations": False}), 0)
+    raw.replay, raw.sampler.replay = agent.replay, agent.replay
+    raw.sampler.refresh()
+    raw.pretrain()
+    assert torch.equal(raw.model.obs_mean, torch.zeros(2)) and torch.equal(raw.model.obs_std, torch.ones(2))
+
+
 def test_presets_give_appendix_b_sizes():
     sawyer = resolve_config("lilac/SawyerReach-v0", "slac")
     assert (sawyer.z1_dim, sawyer.z2_dim, sawyer.hidden) == (16, 8, [256] * 3)

@@ -100,6 +100,11 @@ class EpisodeReplay:
         self._start_of_free = (self._start_of_free + length) % self.capacity
         self.size += length
 
+    def stored(self, name: str) -> torch.Tensor:
+        """Field ``name`` of every stored transition, oldest first."""
+        first_slot = self.episodes[0][1] if self.episodes else 0
+        return self.data[name][(first_slot + torch.arange(self.size)) % self.capacity]
+
     def sample_transitions(self, batch_size: int, generator: torch.Generator) -> dict[str, torch.Tensor]:
         """Uniform transitions from everything stored."""
         first_slot = self.episodes[0][1]

@@ -46,6 +46,13 @@ Choices where the sources leave room:
 - The actor sees the last K observations and K - 1 actions, zeros before the episode's start,
   both when acting and in training; it never sees the latents, and the critics' latents carry no
   gradient into the model (the original's stop-gradient), so the model learns from its ELBO only.
+- Observation units. The model reads observations standardised by the mean and spread of those
+  collected before pre-training, fixed from then on. The original decodes pixels scaled to about
+  unit range; raw states can be centimetres (Sawyer's hand position), and with the raw ones a
+  state model trained at 1e-4 resolved the hand only to about 4 cm after 10k updates (decoder NLL
+  -5.3 nats over 3 dimensions), too coarse for a critic that must tell a few centimetres apart.
+  Fixed rather than running statistics, so that the model's inputs never shift under it. The
+  actor's history stays raw, as SAC's observation is.
 - Pre-training. The original pre-trains its pixel model for 100k steps. Within a ~100k-step
   budget at one update per step, that would be as many gradient steps as the whole run. The
   default, 10k, already takes a state model through hundreds of passes over the
@@ -72,6 +79,10 @@ from lilac.agents.networks import mlp
 from lilac.agents.replay import EpisodeReplay
 from lilac.agents.sac import MetricAccumulator, OffPolicyAgent, SACConfig, SoftActorCritic, as_tensor, make_adam
 
+#: The smallest spread an observation is divided by: a dimension constant in the pre-training data
+#: (a fixed object, a padded zero) is then centred, not blown up.
+OBS_STD_FLOOR = 1e-3
+
 
 @dataclass
 class SLACConfig(SACConfig):
@@ -85,6 +96,7 @@ class SLACConfig(SACConfig):
     sequence_length: int = hp(8, "transitions per training sequence; the actor sees that many observations")
     model_batch_size: int = hp(32, "sequences of each batch the model trains on (the first of the SAC batch)")
     pretrain_steps: int = hp(10_000, "model-only gradient steps before the first SAC update")
+    standardize_observations: bool = hp(True, "the model reads observations standardised by the pre-training data's statistics")
 
     def __post_init__(self):
         for name in ("z1_dim", "z2_dim", "sequence_length", "model_batch_size", "batch_size"):
@@ -220,9 +232,21 @@ class LatentModel(nn.Module):
         # p(x_t | z_t) and p(r_t | z_t, a_t, z_t+1)
         self.decoder = ConditionalGaussian(z, decoder, obs_dim)
         self.reward = ConditionalGaussian(2 * z + action_dim, decoder, 1)
+        # The units the model reads observations in (see the module docstring); identity until set.
+        self.register_buffer("obs_mean", torch.zeros(obs_dim))
+        self.register_buffer("obs_std", torch.ones(obs_dim))
+
+    def set_observation_scale(self, observations: torch.Tensor) -> None:
+        """Read observations from now on in units of the mean and spread of ``observations`` (N, obs)."""
+        self.obs_mean.copy_(observations.mean(0))
+        self.obs_std.copy_(observations.std(0, unbiased=False).clamp(min=OBS_STD_FLOOR))
+
+    def standardize(self, obs: torch.Tensor) -> torch.Tensor:
+        return (obs - self.obs_mean) / self.obs_std
 
     def filter(self, obs: torch.Tensor, action: torch.Tensor) -> Posterior:
         """z_{1:K+1} ~ q(z | x_{1:K+1}, a_{1:K}), forward in time; obs (B, K+1, .), action (B, K, .)."""
+        obs = self.standardize(obs)
         q = self.first_posterior_z1(obs[:, 0])
         z1 = q.rsample()
         z2 = self.first_z2(z1).rsample()
@@ -252,7 +276,7 @@ class LatentModel(nn.Module):
         """The negative ELBO per sequence (summed over its valid steps), averaged over sequences."""
         z = posterior.latent
         kl = self.kl(posterior, batch.action)
-        obs_nll = -self.decoder(z).log_prob(batch.obs)
+        obs_nll = -self.decoder(z).log_prob(self.standardize(batch.obs))
         reward_nll = -self.reward(z[:, :-1], batch.action, z[:, 1:]).log_prob(batch.reward.unsqueeze(-1))
         kl, obs_nll, reward_nll = kl * batch.obs_mask, obs_nll * batch.obs_mask, reward_nll * batch.step_mask
         steps = batch.obs_mask.sum()
@@ -322,7 +346,10 @@ class SLACAgent(OffPolicyAgent):
         self.optimizer.step()
 
     def pretrain(self) -> dict[str, float]:
-        """Model-only gradient steps on the data collected so far, once, before RL starts."""
+        """Fix the model's observation units, then model-only gradient steps on the data collected so
+        far, once, before RL starts."""
+        if self.config.standardize_observations:
+            self.model.set_observation_scale(self.replay.stored("obs"))
         metrics = MetricAccumulator()
         for _ in range(self.config.pretrain_steps):
             batch = self.sampler.sample(self.config.model_batch_size, self.generator)
