@@ -111,3 +111,28 @@ def test_lilac_waits_for_burn_in_and_window_before_updating():
         # burn-in 3 + window 2 + the episode before = 6 stored episodes before the first update
         assert bool(metrics) == (episode >= 6), episode
     assert np.isfinite(metrics["kl"])
+
+
+@pytest.mark.parametrize("decode_context", [False, True], ids=["sac-batch", "context"])
+def test_decoder_loss_covers_the_transitions_it_names(decode_context):
+    config = LILACConfig(hidden=[16], latent_dim=3, encoder_hidden=[8], decoder_hidden=[8], prior_hidden=8,
+                         decode_context=decode_context)
+    agent = LILACAgent(_space(3), _space(2), config, 0)
+    torch.manual_seed(0)
+    transitions, targets = torch.randn(2, 5, 3 + 2 + 1 + 3), torch.randn(2, 5, 4)
+    mask = torch.tensor([[1.0] * 5, [1.0] * 3 + [0.0] * 2])
+    z = torch.randn(2, 3)
+    pick = torch.tensor([0, 6, 7])
+    z_pick = z[pick // 5]
+
+    def nll(episode, step):
+        return agent.decoder.negative_log_likelihood(
+            agent.scales.decoder_input(transitions[episode, step]), z[episode],
+            agent.scales.target(targets[episode, step]))
+
+    if decode_context:
+        # Every valid context transition with its own episode's z; the padding counts for nothing.
+        expected = torch.stack([nll(e, t) for e in range(2) for t in range(5) if mask[e, t]]).mean()
+    else:
+        expected = torch.stack([nll(int(p) // 5, int(p) % 5) for p in pick]).mean()
+    torch.testing.assert_close(agent.decoder_loss(transitions, targets, mask, z, pick, z_pick), expected)

@@ -24,7 +24,10 @@ Parts and the choices where the paper is silent:
   from each episode rather than all of them.
 - Decoder: an MLP over (s, a, z) predicting s' - s and r, a Gaussian whose scale is each output's
   running spread; J_dec is its negative log-likelihood per transition, on the same ``batch_size``
-  transitions as J_Q and J_pi. The encoder's and decoder's inputs are standardised by running
+  transitions as J_Q and J_pi, or with ``decode_context`` on every context transition of every
+  sampled episode (each episode's reconstruction term estimated from ``context_steps`` of its
+  transitions rather than the two or three of it that a SAC batch holds; the decoder is small
+  beside a critic, so this costs little). The encoder's and decoder's inputs are standardised by running
   statistics (``TransitionScales``).
 - Prior: an LSTM over the sequence of episode latents with a linear head to a diagonal Gaussian.
   J_KL = KL(q(z^i | tau^i) || p(z^i | z^{i-1}, h_{i-1})) with z^{i-1} a sample of the previous
@@ -84,6 +87,7 @@ class LILACConfig(SACConfig):
     window_length: int = hp(4, "episodes per window whose prior predictions J_KL scores")
     prior_burn_in: int = hp(0, "episodes the prior runs over before a window's scored ones, refreshing the stored LSTM state")
     context_steps: int = hp(32, "transitions drawn from each sampled episode for the inference network")
+    decode_context: bool = hp(False, "J_dec on every context transition of the sampled episodes, not the SAC batch's")
     beta1: str = hp("step:10000:0:1", "weight of J_Q's gradient into the encoder, by gradient step")
     beta2: str = hp("ramp:10000:0:1e-6:1", "weight of J_KL's gradient into the encoder, by gradient step")
     act_latent: str = hp("mean", "latent the policy acts with: the prior's 'mean' or a 'sample'")
@@ -332,10 +336,7 @@ class LILACAgent(OffPolicyAgent):
         step = {name: getattr(batch, name).reshape(mask.shape[0], -1)[pick].squeeze(-1)
                 for name in ("obs", "action", "reward", "next_obs", "terminated")}
         z_pick = z[pick // batch.mask.shape[1]]                         # each transition's episode
-        picked_transitions = transitions.reshape(mask.shape[0], -1)[pick]
-        decoder_loss = self.decoder.negative_log_likelihood(
-            self.scales.decoder_input(picked_transitions), z_pick,
-            self.scales.target(targets.reshape(mask.shape[0], -1)[pick])).mean()
+        decoder_loss = self.decoder_loss(transitions, targets, batch.mask, z, pick, z_pick)
         z_fixed = z_pick.detach()
         losses = self.sac.losses(torch.cat([step["obs"], z_fixed], -1), step["action"], step["reward"],
                                  torch.cat([step["next_obs"], z_fixed], -1), step["terminated"],
@@ -350,6 +351,20 @@ class LILACAgent(OffPolicyAgent):
         losses.update(decoder_loss=decoder_loss, kl=kl_loss, posterior_std=posterior.log_std.exp().mean().detach(),
                       beta1=torch.tensor(beta1), beta2=torch.tensor(beta2))
         return losses
+
+    def decoder_loss(self, transitions: torch.Tensor, targets: torch.Tensor, mask: torch.Tensor, z: torch.Tensor,
+                     pick: torch.Tensor, z_pick: torch.Tensor) -> torch.Tensor:
+        """J_dec per transition: over the context transitions (episodes, steps, .) with their episode's z,
+        or over the ``pick`` of them that J_Q uses."""
+        if self.config.decode_context:
+            nll = self.decoder.negative_log_likelihood(
+                self.scales.decoder_input(transitions), z.unsqueeze(1).expand(-1, mask.shape[1], -1),
+                self.scales.target(targets))
+            return (nll * mask).sum() / mask.sum()
+        rows = mask.numel()
+        return self.decoder.negative_log_likelihood(
+            self.scales.decoder_input(transitions.reshape(rows, -1)[pick]), z_pick,
+            self.scales.target(targets.reshape(rows, -1)[pick])).mean()
 
     def episode_log(self) -> dict[str, float]:
         """The prior's predicted latent mean for the episode just played, and its posterior mean."""
