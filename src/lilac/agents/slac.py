@@ -48,11 +48,13 @@ Choices where the sources leave room:
   gradient into the model (the original's stop-gradient), so the model learns from its ELBO only.
 - Observation units. The model reads observations standardised by the mean and spread of those
   collected before pre-training, fixed from then on. The original decodes pixels scaled to about
-  unit range; raw states can be centimetres (Sawyer's hand position), and with the raw ones a
-  state model trained at 1e-4 resolved the hand only to about 4 cm after 10k updates (decoder NLL
-  -5.3 nats over 3 dimensions), too coarse for a critic that must tell a few centimetres apart.
-  Fixed rather than running statistics, so that the model's inputs never shift under it. The
-  actor's history stays raw, as SAC's observation is.
+  unit range; raw states can be centimetres (Sawyer's hand position spreads 4-6 cm in the random
+  steps). On stationary Sawyer (seed 0, first 12k steps) the raw model's reward prediction kept a
+  scale of about 2 cm of distance (reward NLL -1.8 to -2.3 nats), the standardised one 0.3-0.7 cm
+  (-3.5 to -4.4), and the returns with raw observations fell from -18 to -30 after 9k steps while
+  the standardised ones held at -10 to -14 (the README has the run). Fixed rather than running
+  statistics, so that the model's inputs never shift under it. The actor's history stays raw, as
+  SAC's observation is.
 - Pre-training. The original pre-trains its pixel model for 100k steps. Within a ~100k-step
   budget at one update per step, that would be as many gradient steps as the whole run. The
   default, 10k, already takes a state model through hundreds of passes over the
