@@ -1,3 +1,5 @@
+import copy
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -136,3 +138,29 @@ def test_decoder_loss_covers_the_transitions_it_names(decode_context):
     else:
         expected = torch.stack([nll(int(p) // 5, int(p) % 5) for p in pick]).mean()
     torch.testing.assert_close(agent.decoder_loss(transitions, targets, mask, z, pick, z_pick), expected)
+
+
+@pytest.mark.parametrize("train_latent", ["sample", "mean"])
+def test_rl_latent_is_the_posterior_sample_or_its_mean(train_latent):
+    config = LILACConfig(hidden=[16], latent_dim=3, encoder_hidden=[8], decoder_hidden=[8], prior_hidden=8,
+                         random_steps=0, learning_starts=10_000, window_length=2, episode_windows=2, batch_size=8,
+                         train_latent=train_latent)
+    agent = LILACAgent(_space(3), _space(2), config, 0)
+    rng = np.random.default_rng(0)
+    for episode in range(1, 5):
+        agent.begin_episode(np.zeros(3), {})
+        for _ in range(4):
+            obs = rng.normal(size=3)
+            agent.record(obs, agent.act(obs), float(rng.normal()), obs + 0.1, False, False, {})
+        agent.end_episode(episode)
+    latents = []
+    for noise_seed in (1, 2):
+        # The same agent, windows and transitions; only the reparameterisation noise differs.
+        twin = copy.deepcopy(agent)
+        losses = twin.sac.losses
+        twin.sac.losses = lambda obs, *a, **k: latents.append(obs[:, 3:].clone()) or losses(obs, *a, **k)
+        torch.manual_seed(noise_seed)
+        twin.update()
+    assert torch.allclose(latents[0], latents[1]) == (train_latent == "mean")
+    with pytest.raises(ValueError, match="train_latent"):
+        LILACConfig(train_latent="mode")

@@ -44,6 +44,8 @@ Parts and the choices where the paper is silent:
 - beta1 weighs the critic's gradient into the encoder, beta2 the KL's gradient into the encoder
   (our reading of Appendix B; the prior always gets J_KL at weight 1). Both are schedules over
   gradient steps.
+- RL inputs: J_Q and J_pi read a sample of each transition's episode posterior (Algorithm 1), or
+  with ``train_latent="mean"`` its mean, the same noiseless kind of latent the policy acts with.
 - Acting: the policy sees the prior's mean for the coming episode (``act_latent="mean"``; or a
   sample), the LSTM carried forward one step per episode with the previous posterior's mean.
 - Extension (the paper's Section 6 suggestion): with ``filter_within_episode``, every
@@ -91,12 +93,14 @@ class LILACConfig(SACConfig):
     beta1: str = hp("step:10000:0:1", "weight of J_Q's gradient into the encoder, by gradient step")
     beta2: str = hp("ramp:10000:0:1e-6:1", "weight of J_KL's gradient into the encoder, by gradient step")
     act_latent: str = hp("mean", "latent the policy acts with: the prior's 'mean' or a 'sample'")
+    train_latent: str = hp("sample", "latent J_Q and J_pi train with: a 'sample' of q(z|tau) (Algorithm 1) or its 'mean'")
     filter_within_episode: bool = hp(False, "fuse the prior with the partial episode's posterior while acting")
     filter_every: int = hp(10, "steps between within-episode latent updates")
 
     def __post_init__(self):
-        if self.act_latent not in ACT_LATENT_CHOICES:
-            raise ValueError(f"act_latent must be one of {ACT_LATENT_CHOICES}, got {self.act_latent!r}")
+        for name in ("act_latent", "train_latent"):
+            if getattr(self, name) not in ACT_LATENT_CHOICES:
+                raise ValueError(f"{name} must be one of {ACT_LATENT_CHOICES}, got {getattr(self, name)!r}")
         for name in ("latent_dim", "prior_hidden", "episode_windows", "window_length", "filter_every",
                      "context_steps"):
             if getattr(self, name) <= 0:
@@ -335,12 +339,14 @@ class LILACAgent(OffPolicyAgent):
         pick = torch.multinomial(mask, config.batch_size, replacement=True, generator=self.generator)
         step = {name: getattr(batch, name).reshape(mask.shape[0], -1)[pick].squeeze(-1)
                 for name in ("obs", "action", "reward", "next_obs", "terminated")}
-        z_pick = z[pick // batch.mask.shape[1]]                         # each transition's episode
+        # Each transition's episode's latent; the decoder always reads the sample (the ELBO's).
+        z_pick = z[pick // batch.mask.shape[1]]
+        z_rl = z_pick if config.train_latent == "sample" else posterior.mean[pick // batch.mask.shape[1]]
         decoder_loss = self.decoder_loss(transitions, targets, batch.mask, z, pick, z_pick)
-        z_fixed = z_pick.detach()
+        z_fixed = z_rl.detach()
         losses = self.sac.losses(torch.cat([step["obs"], z_fixed], -1), step["action"], step["reward"],
                                  torch.cat([step["next_obs"], z_fixed], -1), step["terminated"],
-                                 critic_grad_obs=torch.cat([step["obs"], scale_gradient(z_pick, beta1)], -1))
+                                 critic_grad_obs=torch.cat([step["obs"], scale_gradient(z_rl, beta1)], -1))
 
         total = losses["critic_loss"] + losses["actor_loss"] + losses["alpha_loss"] + decoder_loss + kl_loss
         self.optimizer.zero_grad(set_to_none=True)
