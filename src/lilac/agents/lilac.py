@@ -340,8 +340,9 @@ class LILACAgent(OffPolicyAgent):
         step = {name: getattr(batch, name).reshape(mask.shape[0], -1)[pick].squeeze(-1)
                 for name in ("obs", "action", "reward", "next_obs", "terminated")}
         # Each transition's episode's latent; the decoder always reads the sample (the ELBO's).
-        z_pick = z[pick // batch.mask.shape[1]]
-        z_rl = z_pick if config.train_latent == "sample" else posterior.mean[pick // batch.mask.shape[1]]
+        episode_of_pick = pick // batch.mask.shape[1]
+        z_pick = z[episode_of_pick]
+        z_rl = z_pick if config.train_latent == "sample" else posterior.mean[episode_of_pick]
         decoder_loss = self.decoder_loss(transitions, targets, batch.mask, z, pick, z_pick)
         z_fixed = z_rl.detach()
         losses = self.sac.losses(torch.cat([step["obs"], z_fixed], -1), step["action"], step["reward"],

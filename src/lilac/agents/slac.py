@@ -52,7 +52,7 @@ Choices where the sources leave room:
   steps). On stationary Sawyer (seed 0, first 12k steps) the raw model's reward prediction kept a
   scale of about 2 cm of distance (reward NLL -1.8 to -2.3 nats), the standardised one 0.3-0.7 cm
   (-3.5 to -4.4), and the returns with raw observations fell from -18 to -30 after 9k steps while
-  the standardised ones held at -10 to -14 (the README has the run). Fixed rather than running
+  the standardised ones held at -10 to -14 (both degrade later; the README has the runs). Fixed rather than running
   statistics, so that the model's inputs never shift under it. The actor's history stays raw, as
   SAC's observation is.
 - Pre-training. The original pre-trains its pixel model for 100k steps. Within a ~100k-step
