@@ -54,7 +54,8 @@ class EnsembleMLP(nn.Module):
                 w, b = w.detach(), b.detach()
             h = torch.baddbmm(b, h, w)
             if i < last:
-                h = F.relu(h)
+                # In place: one fewer (members, batch, width) buffer to allocate and touch per layer.
+                h = F.relu(h, inplace=True)
         return h
 
 

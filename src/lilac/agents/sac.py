@@ -134,12 +134,14 @@ class SoftActorCritic(torch.nn.Module):
 
 
 def make_adam(groups: list[dict[str, Any]]) -> torch.optim.Adam:
-    """One Adam over several parameter groups; groups sharing a learning rate are merged, since
-    foreach Adam issues its fused kernels once per group."""
+    """One Adam over several parameter groups, groups sharing a learning rate merged.
+
+    The fused implementation updates each tensor in one kernel; on this project's CPU it steps a
+    2x256 SAC's parameters 2.6x faster than the foreach one (README, Speed)."""
     merged: dict[float, list[torch.Tensor]] = {}
     for group in groups:
         merged.setdefault(float(group["lr"]), []).extend(group["params"])
-    return torch.optim.Adam([{"params": params, "lr": lr} for lr, params in merged.items()], foreach=True)
+    return torch.optim.Adam([{"params": params, "lr": lr} for lr, params in merged.items()], fused=True)
 
 
 class MetricAccumulator:
