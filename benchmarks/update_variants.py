@@ -1,14 +1,16 @@
-"""Levers on our SAC update's speed, measured: torch.compile, bf16 autocast, fused Adam.
+"""Levers on our SAC update's speed, measured: torch.compile, bf16 autocast, bf16 matmuls, Adam kernels.
 
 The same SAC update as ``benchmarks/throughput.py`` (HalfCheetah-v5, 2x256, batch 256, random-action
 replay), timed in process CPU time with one torch thread, in rounds that alternate between variants
 so that a busy machine weighs on them alike:
 
-- ``eager``: the update as shipped (one backward, foreach Adam);
+- ``eager``: the update as shipped (one backward, fused Adam);
 - ``compile``: the losses through ``torch.compile`` (inductor, default mode), compile time reported;
 - ``bf16``: the losses under ``torch.autocast("cpu", dtype=torch.bfloat16)`` (AMX matmuls where the
   CPU has them; parameters and optimizer stay float32);
-- ``fused_adam``: ``torch.optim.Adam(fused=True)`` in place of foreach.
+- ``matmul_bf16``: ``torch.set_float32_matmul_precision("medium")`` around the update (float32
+  tensors throughout, the products' inputs rounded to bf16 inside oneDNN);
+- ``foreach_adam``: ``torch.optim.Adam(foreach=True)`` in place of the fused one (shipped before).
 
     python benchmarks/update_variants.py --updates 200 --rounds 3 --out results/update_variants.json
 """
@@ -50,12 +52,22 @@ def make_update(agent, loss_fn):
     return update
 
 
+@contextlib.contextmanager
+def matmul_precision(precision: str):
+    previous = torch.get_float32_matmul_precision()
+    torch.set_float32_matmul_precision(precision)
+    try:
+        yield
+    finally:
+        torch.set_float32_matmul_precision(previous)
+
+
 def variant(name: str):
     """A fresh agent and its update function for one variant."""
     agent, _ = ours("HalfCheetah-v5", "sac", {"hidden": [256, 256], "batch_size": 256}, 20)
-    if name == "fused_adam":
+    if name == "foreach_adam":
         agent.optimizer = torch.optim.Adam([{"params": g["params"], "lr": g["lr"]}
-                                            for g in agent.optimizer.param_groups], fused=True)
+                                            for g in agent.optimizer.param_groups], foreach=True)
     precision = (lambda: torch.autocast("cpu", dtype=torch.bfloat16)) if name == "bf16" else contextlib.nullcontext
 
     def total_loss(obs, action, reward, next_obs, terminated):
@@ -63,14 +75,22 @@ def variant(name: str):
             losses = agent.model.losses(obs, action, reward, next_obs, terminated)
             return losses["critic_loss"] + losses["actor_loss"] + losses["alpha_loss"]
 
-    return make_update(agent, torch.compile(total_loss) if name == "compile" else total_loss)
+    update = make_update(agent, torch.compile(total_loss) if name == "compile" else total_loss)
+    if name != "matmul_bf16":
+        return update
+
+    def update_with_bf16_products() -> None:
+        # The setting is global and read by the backward pass's products too, so it spans the update.
+        with matmul_precision("medium"):
+            update()
+    return update_with_bf16_products
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--updates", type=int, default=200, help="updates per round")
     parser.add_argument("--rounds", type=int, default=3)
-    parser.add_argument("--variants", nargs="+", default=["eager", "compile", "bf16", "fused_adam"])
+    parser.add_argument("--variants", nargs="+", default=["eager", "compile", "bf16", "matmul_bf16", "foreach_adam"])
     parser.add_argument("--out", type=Path, default=Path("results/update_variants.json"))
     args = parser.parse_args()
     torch.set_num_threads(1)

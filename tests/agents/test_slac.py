@@ -196,6 +196,34 @@ def test_pretrains_once_then_updates_model_and_sac_together():
     assert not all(torch.equal(a, b) for a, b in zip(prior_before, agent.model.prior_z1.parameters()))
 
 
+def test_model_updates_every_n_gradient_steps_while_sac_updates_every_step():
+    config = SLACConfig(**TINY, sequence_length=3, random_steps=0, learning_starts=8, batch_size=8,
+                        model_batch_size=4, pretrain_steps=2, model_update_every=3, updates_per_step=0)
+    agent = SLACAgent(_space(2), _space(2), config, 0)
+    for number in (1, 2):
+        agent.begin_episode(np.zeros(2), {})
+        for _ in range(6):
+            obs = np.random.default_rng(number).normal(size=2)
+            agent.record(obs, agent.act(obs), 0.5, obs + 0.1, False, False, {})
+        agent.end_episode(number)
+    agent.pretrain()
+    model_changed, actor_changed = [], []
+    for _ in range(6):
+        model_before = [p.clone() for p in agent.model.parameters()]
+        actor_before = [p.clone() for p in agent.sac.actor.parameters()]
+        steps_before = agent.gradient_steps
+        losses = agent.update()
+        assert torch.isfinite(losses["model_loss"])
+        model_changed.append((steps_before % 3 == 0,
+                              not all(torch.equal(a, b) for a, b in zip(model_before, agent.model.parameters()))))
+        actor_changed.append(not all(torch.equal(a, b) for a, b in zip(actor_before, agent.sac.actor.parameters())))
+    assert all(due == changed for due, changed in model_changed)
+    assert sum(due for due, _ in model_changed) == 2
+    assert all(actor_changed)
+    with pytest.raises(ValueError, match="model_update_every"):
+        SLACConfig(model_update_every=0)
+
+
 def test_model_reads_observations_in_the_units_of_the_pretraining_data():
     config = SLACConfig(**TINY, sequence_length=3, random_steps=0, learning_starts=8, batch_size=8,
                         model_batch_size=4, pretrain_steps=1)

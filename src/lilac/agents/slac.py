@@ -99,9 +99,10 @@ class SLACConfig(SACConfig):
     model_batch_size: int = hp(32, "sequences of each batch the model trains on (the first of the SAC batch)")
     pretrain_steps: int = hp(10_000, "model-only gradient steps before the first SAC update")
     standardize_observations: bool = hp(True, "the model reads observations standardised by the pre-training data's statistics")
+    model_update_every: int = hp(1, "gradient steps per latent-model update once RL runs (1: every step, as the original)")
 
     def __post_init__(self):
-        for name in ("z1_dim", "z2_dim", "sequence_length", "model_batch_size", "batch_size"):
+        for name in ("z1_dim", "z2_dim", "sequence_length", "model_batch_size", "batch_size", "model_update_every"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if self.pretrain_steps < 0:
@@ -362,13 +363,18 @@ class SLACAgent(OffPolicyAgent):
         return {f"pretrain_{name}": value for name, value in metrics.means().items()}
 
     def update(self) -> dict[str, torch.Tensor]:
-        """One fused gradient step of the model, the critics, the actor and the temperature."""
+        """One fused gradient step of the model (every ``model_update_every`` steps), the critics, the
+        actor and the temperature."""
         config = self.config
         model_rows, sac_rows = config.model_batch_size, config.batch_size
         batch = self.sampler.sample(max(sac_rows, model_rows), self.generator)
         model_batch = batch.rows(0, model_rows)
-        posterior = self.model.filter(model_batch.obs, model_batch.action)
-        model_losses = self.model.loss(model_batch, posterior)
+        # Between model updates the model's parameters get no gradient, so Adam leaves them and their
+        # moments as they are: the model then moves at 1/N of its pace while the critics learn on it.
+        train_model = self.gradient_steps % config.model_update_every == 0
+        with torch.set_grad_enabled(train_model):
+            posterior = self.model.filter(model_batch.obs, model_batch.action)
+            model_losses = self.model.loss(model_batch, posterior)
         # The critics take the latents as data: the sequences the model does not learn from need no graph.
         with torch.no_grad():
             others = batch.rows(model_rows, sac_rows)
@@ -381,8 +387,8 @@ class SLACAgent(OffPolicyAgent):
                                  sac_batch.next_history, sac_batch.terminated, critic_obs=z[at],
                                  next_critic_obs=z[after])
 
-        self._step(losses["critic_loss"] + losses["actor_loss"] + losses["alpha_loss"]
-                   + model_losses["model_loss"])
+        rl_loss = losses["critic_loss"] + losses["actor_loss"] + losses["alpha_loss"]
+        self._step(rl_loss + model_losses["model_loss"] if train_model else rl_loss)
         self.sac.update_targets()
         self.gradient_steps += 1
         return {**losses, **model_losses}
