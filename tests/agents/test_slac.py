@@ -196,6 +196,24 @@ def test_pretrains_once_then_updates_model_and_sac_together():
     assert not all(torch.equal(a, b) for a, b in zip(prior_before, agent.model.prior_z1.parameters()))
 
 
+def test_filter_on_means_is_noiseless_and_conditions_on_its_means():
+    model = LatentModel(2, 1, SLACConfig(**TINY))
+    obs, action = _sequence()
+    torch.manual_seed(1)
+    first = model.filter(obs, action, sample=False)
+    torch.manual_seed(2)
+    second = model.filter(obs, action, sample=False)
+    assert torch.equal(first.latent, second.latent)
+    assert torch.equal(first.z1, first.z1_dist.mean)
+    # Each step's z2 is the dynamics' mean given the previous step's means.
+    z2_next = model.z2(first.z1[:, 1], first.z2[:, 0], action[:, 0]).mean
+    assert torch.allclose(first.z2[:, 1], z2_next)
+    sampled = model.filter(obs, action)
+    assert not torch.equal(sampled.z1, sampled.z1_dist.mean)
+    with pytest.raises(ValueError, match="critic_latent"):
+        SLACConfig(critic_latent="mode")
+
+
 def test_model_updates_every_n_gradient_steps_while_sac_updates_every_step():
     config = SLACConfig(**TINY, sequence_length=3, random_steps=0, learning_starts=8, batch_size=8,
                         model_batch_size=4, pretrain_steps=2, model_update_every=3, updates_per_step=0)

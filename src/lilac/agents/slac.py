@@ -84,6 +84,7 @@ from lilac.agents.sac import MetricAccumulator, OffPolicyAgent, SACConfig, SoftA
 #: The smallest spread an observation is divided by: a dimension constant in the pre-training data
 #: (a fixed object, a padded zero) is then centred, not blown up.
 OBS_STD_FLOOR = 1e-3
+CRITIC_LATENT_CHOICES = ("sample", "mean")
 
 
 @dataclass
@@ -100,6 +101,7 @@ class SLACConfig(SACConfig):
     pretrain_steps: int = hp(10_000, "model-only gradient steps before the first SAC update")
     standardize_observations: bool = hp(True, "the model reads observations standardised by the pre-training data's statistics")
     model_update_every: int = hp(1, "gradient steps per latent-model update once RL runs (1: every step, as the original)")
+    critic_latent: str = hp("sample", "what the critics read: a 'sample' of the filter (the original) or the filter run on means")
 
     def __post_init__(self):
         for name in ("z1_dim", "z2_dim", "sequence_length", "model_batch_size", "batch_size", "model_update_every"):
@@ -107,6 +109,8 @@ class SLACConfig(SACConfig):
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if self.pretrain_steps < 0:
             raise ValueError(f"pretrain_steps must be non-negative, got {self.pretrain_steps}")
+        if self.critic_latent not in CRITIC_LATENT_CHOICES:
+            raise ValueError(f"critic_latent must be one of {CRITIC_LATENT_CHOICES}, got {self.critic_latent!r}")
 
 
 # -- sequences from the replay -------------------------------------------------------------------
@@ -247,17 +251,24 @@ class LatentModel(nn.Module):
     def standardize(self, obs: torch.Tensor) -> torch.Tensor:
         return (obs - self.obs_mean) / self.obs_std
 
-    def filter(self, obs: torch.Tensor, action: torch.Tensor) -> Posterior:
-        """z_{1:K+1} ~ q(z | x_{1:K+1}, a_{1:K}), forward in time; obs (B, K+1, .), action (B, K, .)."""
+    def filter(self, obs: torch.Tensor, action: torch.Tensor, sample: bool = True) -> Posterior:
+        """z_{1:K+1} ~ q(z | x_{1:K+1}, a_{1:K}), forward in time; obs (B, K+1, .), action (B, K, .).
+
+        With ``sample=False`` each layer takes its distribution's mean instead of a sample, and the
+        next step is conditioned on those means: a noiseless run of the same filter.
+        """
+        def draw(dist: DiagGaussian) -> torch.Tensor:
+            return dist.rsample() if sample else dist.mean
+
         obs = self.standardize(obs)
         q = self.first_posterior_z1(obs[:, 0])
-        z1 = q.rsample()
-        z2 = self.first_z2(z1).rsample()
+        z1 = draw(q)
+        z2 = draw(self.first_z2(z1))
         dists, z1s, z2s = [q], [z1], [z2]
         for t in range(action.shape[1]):
             q = self.posterior_z1(obs[:, t + 1], z2, action[:, t])
-            z1 = q.rsample()
-            z2 = self.z2(z1, z2, action[:, t]).rsample()
+            z1 = draw(q)
+            z2 = draw(self.z2(z1, z2, action[:, t]))
             dists.append(q)
             z1s.append(z1)
             z2s.append(z2)
@@ -377,8 +388,11 @@ class SLACAgent(OffPolicyAgent):
             model_losses = self.model.loss(model_batch, posterior)
         # The critics take the latents as data: the sequences the model does not learn from need no graph.
         with torch.no_grad():
-            others = batch.rows(model_rows, sac_rows)
-            z = torch.cat([posterior.latent.detach(), self.model.filter(others.obs, others.action).latent])
+            if config.critic_latent == "mean":
+                z = self.model.filter(batch.obs, batch.action, sample=False).latent
+            else:
+                others = batch.rows(model_rows, sac_rows)
+                z = torch.cat([posterior.latent.detach(), self.model.filter(others.obs, others.action).latent])
 
         sac_batch = batch.rows(0, sac_rows)
         at = (torch.arange(sac_rows), sac_batch.position)            # each sequence's drawn transition
