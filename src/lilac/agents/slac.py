@@ -62,6 +62,9 @@ Choices where the sources leave room:
   transitions, against 5k collected), for minutes of CPU where the run takes hours.
 - No memory across episodes: history and filter restart at every episode (an Open World segment
   included), which is what separates SLAC from LILAC in the paper's comparison.
+- Two departures, off by default, for finding why SLAC slides on stationary Sawyer (the README has
+  the runs): ``model_update_every`` N updates the model on every N-th gradient step only once RL
+  runs, and ``critic_latent="mean"`` gives the critics the filter run on means instead of samples.
 """
 
 from __future__ import annotations
