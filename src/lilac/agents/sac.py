@@ -136,8 +136,8 @@ class SoftActorCritic(torch.nn.Module):
 def make_adam(groups: list[dict[str, Any]]) -> torch.optim.Adam:
     """One Adam over several parameter groups, groups sharing a learning rate merged.
 
-    The fused implementation updates each tensor in one kernel; on this project's CPU it steps a
-    2x256 SAC's parameters 2.6x faster than the foreach one (README, Speed)."""
+    The fused implementation updates each tensor in one kernel; on this project's CPU a whole 2x256
+    SAC update runs about 1.15x faster with it than with the foreach one (README, Update throughput)."""
     merged: dict[float, list[torch.Tensor]] = {}
     for group in groups:
         merged.setdefault(float(group["lr"]), []).extend(group["params"])
