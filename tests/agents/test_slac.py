@@ -176,6 +176,29 @@ def test_actor_history_is_the_same_when_acting_and_training():
                 torch.testing.assert_close(batch.next_history[i], inputs[step + 1])
 
 
+def test_shortened_actor_history_reads_the_newest_observations_only():
+    config = SLACConfig(**TINY, sequence_length=4, actor_history=2, random_steps=0, learning_starts=10_000)
+    agent = SLACAgent(_space(2), _space(1), config, 0)
+    assert agent.sac.actor.net[0].in_features == 2 * 2 + 1
+    agent.begin_episode(np.zeros(2), {})
+    episode = _labelled_episode(1, 6)
+    for t in range(6):
+        agent.act(episode["obs"][t])
+        agent.record(episode["obs"][t], episode["action"][t, :1], episode["reward"][t],
+                     episode["next_obs"][t], False, t == 5, {})
+    agent.end_episode(1)
+    batch = agent.sampler.sample(50, torch.Generator().manual_seed(0))
+    assert batch.obs.shape[1] == 4 + 1                  # the model's windows keep their K
+    for i in range(50):
+        step = int(batch.history[i, 3]) - 1             # the newest observation's step label
+        previous = episode["obs"][step - 1] if step > 0 else np.zeros(2)
+        torch.testing.assert_close(batch.history[i, :2], torch.as_tensor(previous, dtype=torch.float32))
+    current_only = SLACAgent(_space(2), _space(1), SLACConfig(**TINY, actor_history=1), 0)
+    assert current_only.sac.actor.net[0].in_features == 2
+    with pytest.raises(ValueError, match="actor_history"):
+        SLACConfig(sequence_length=4, actor_history=5)
+
+
 def test_pretrains_once_then_updates_model_and_sac_together():
     config = SLACConfig(**TINY, sequence_length=3, random_steps=0, learning_starts=8, batch_size=8,
                         model_batch_size=4, pretrain_steps=5)

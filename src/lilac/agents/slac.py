@@ -62,9 +62,11 @@ Choices where the sources leave room:
   transitions, against 5k collected), for minutes of CPU where the run takes hours.
 - No memory across episodes: history and filter restart at every episode (an Open World segment
   included), which is what separates SLAC from LILAC in the paper's comparison.
-- Two departures, off by default, for finding why SLAC slides on stationary Sawyer (the README has
+- Three departures, off by default, for finding why SLAC slides on stationary Sawyer (the README has
   the runs): ``model_update_every`` N updates the model on every N-th gradient step only once RL
-  runs, and ``critic_latent="mean"`` gives the critics the filter run on means instead of samples.
+  runs, ``critic_latent="mean"`` gives the critics the filter run on means instead of samples, and
+  ``actor_history`` H < K shortens the actor's history (H = 1: the current observation alone, as
+  SAC's actor sees it).
 """
 
 from __future__ import annotations
@@ -99,12 +101,13 @@ class SLACConfig(SACConfig):
     encoder_hidden: list = hp([64, 64], "hidden widths of the inference networks and the latent dynamics")
     decoder_hidden: list = hp([64, 64], "hidden widths of the observation decoder and the reward model")
     lr_model: float = hp(1e-4, "latent model learning rate")
-    sequence_length: int = hp(8, "transitions per training sequence; the actor sees that many observations")
+    sequence_length: int = hp(8, "transitions per training sequence; the actor sees that many observations unless actor_history is set")
     model_batch_size: int = hp(32, "sequences of each batch the model trains on (the first of the SAC batch)")
     pretrain_steps: int = hp(10_000, "model-only gradient steps before the first SAC update")
     standardize_observations: bool = hp(True, "the model reads observations standardised by the pre-training data's statistics")
     model_update_every: int = hp(1, "gradient steps per latent-model update once RL runs (1: every step, as the original)")
     critic_latent: str = hp("sample", "what the critics read: a 'sample' of the filter (the original) or the filter run on means")
+    actor_history: int = hp(0, "observations the actor sees, the newest last, with the actions between them (0: sequence_length, the original)")
 
     def __post_init__(self):
         for name in ("z1_dim", "z2_dim", "sequence_length", "model_batch_size", "batch_size", "model_update_every"):
@@ -112,14 +115,22 @@ class SLACConfig(SACConfig):
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if self.pretrain_steps < 0:
             raise ValueError(f"pretrain_steps must be non-negative, got {self.pretrain_steps}")
+        if not 0 <= self.actor_history <= self.sequence_length:
+            raise ValueError(f"actor_history must be between 0 (sequence_length) and sequence_length "
+                             f"({self.sequence_length}), got {self.actor_history}")
         if self.critic_latent not in CRITIC_LATENT_CHOICES:
             raise ValueError(f"critic_latent must be one of {CRITIC_LATENT_CHOICES}, got {self.critic_latent!r}")
+
+    @property
+    def actor_history_length(self) -> int:
+        """H: the actor reads the last H observations and the H - 1 actions between them."""
+        return self.actor_history or self.sequence_length
 
 
 # -- sequences from the replay -------------------------------------------------------------------
 
 def flatten_history(past_obs: torch.Tensor, obs: torch.Tensor, past_actions: torch.Tensor) -> torch.Tensor:
-    """The actor's input: (batch, K-1, obs), (batch, obs), (batch, K-1, action) -> (batch, history)."""
+    """The actor's input: (batch, H-1, obs), (batch, obs), (batch, H-1, action) -> (batch, history)."""
     observations = torch.cat([past_obs, obs.unsqueeze(1)], dim=1)
     return torch.cat([observations.flatten(1), past_actions.flatten(1)], dim=-1)
 
@@ -149,9 +160,10 @@ class SequenceBatch:
 class SequenceSampler:
     """Draws SequenceBatches from an EpisodeReplay; ``refresh`` after the replay changes."""
 
-    def __init__(self, replay: EpisodeReplay, length: int):
+    def __init__(self, replay: EpisodeReplay, length: int, history_length: int | None = None):
         self.replay = replay
         self.length = length
+        self.history_length = history_length or length
         self.refresh()
 
     def refresh(self) -> None:
@@ -164,8 +176,8 @@ class SequenceSampler:
         return (start.unsqueeze(1) + offsets) % self.replay.capacity
 
     def _history(self, start: torch.Tensor, step: torch.Tensor, newest_obs: torch.Tensor) -> torch.Tensor:
-        """x_{step-K+1 .. step-1}, newest_obs, a_{step-K+1 .. step-1}; zeros before the episode's start."""
-        past = step.unsqueeze(1) + torch.arange(1 - self.length, 0)
+        """x_{step-H+1 .. step-1}, newest_obs, a_{step-H+1 .. step-1}; zeros before the episode's start."""
+        past = step.unsqueeze(1) + torch.arange(1 - self.history_length, 0)
         before_start = (past < 0).unsqueeze(-1)
         slots = self._slots(start, past.clamp(min=0))
         data = self.replay.data
@@ -313,18 +325,18 @@ class SLACAgent(OffPolicyAgent):
                  seed: int):
         obs_dim = int(np.prod(observation_space.shape))
         action_dim = int(np.prod(action_space.shape))
-        K = config.sequence_length
+        H = config.actor_history_length
         super().__init__(action_space, config, EpisodeReplay(config.replay_capacity, obs_dim, action_dim), seed)
         self.model = LatentModel(obs_dim, action_dim, config)
         # The actor reads the recent history, the critics the latent.
-        self.sac = SoftActorCritic(K * obs_dim + (K - 1) * action_dim, action_space, config,
+        self.sac = SoftActorCritic(H * obs_dim + (H - 1) * action_dim, action_space, config,
                                    critic_in_dim=config.z1_dim + config.z2_dim)
         self.optimizer = make_adam(self.sac.param_groups(config) +
                                    [{"params": list(self.model.parameters()), "lr": config.lr_model}])
-        self.sampler = SequenceSampler(self.replay, K)
+        self.sampler = SequenceSampler(self.replay, config.sequence_length, H)
         self.pretrained = False
-        self.past_obs = torch.zeros(K - 1, obs_dim)
-        self.past_actions = torch.zeros(K - 1, action_dim)
+        self.past_obs = torch.zeros(H - 1, obs_dim)
+        self.past_actions = torch.zeros(H - 1, action_dim)
 
     # -- acting --------------------------------------------------------------------------------
     def begin_episode(self, obs: np.ndarray, info: dict[str, Any]) -> None:
