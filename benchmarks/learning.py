@@ -1,7 +1,10 @@
 """Learning benchmark: several algorithms x seeds on one environment, then curves and a table.
 
 Runs ``lilac train`` for each (algorithm, seed), ``--jobs`` at a time with one torch thread each,
-resuming runs that already exist (so a killed benchmark continues). Then writes, under ``--out``:
+resuming runs that already exist (so a killed benchmark continues) and leaving finished ones alone
+(a run folder whose ``episodes.csv`` has reached ``--total-steps`` needs no checkpoint, so the
+committed ``config.json`` and ``episodes.csv`` of earlier seeds can be copied in and a benchmark
+extended by more seeds). Then writes, under ``--out``:
 
 - ``summary.json`` / ``summary.md``: mean return over the last 10% of each run's episodes, mean and
   standard deviation across seeds, and the normalised score (LILAC - SAC) / (oracle - SAC);
@@ -51,9 +54,19 @@ def run_command(args: argparse.Namespace, algo: str, seed: int, folder: Path) ->
     return command
 
 
+def steps_done(folder: Path) -> int:
+    """Environment steps of the last episode a run folder logged (0 when it has none)."""
+    try:
+        with open(folder / "episodes.csv", newline="") as handle:
+            rows = list(csv.DictReader(handle))
+    except FileNotFoundError:
+        return 0
+    return int(rows[-1]["env_steps"]) if rows else 0
+
+
 def launch_all(args: argparse.Namespace) -> dict[tuple[str, int], Path]:
     folders = {(algo, seed): args.runs_dir / f"{algo}-s{seed}" for algo in args.algos for seed in args.seeds}
-    pending = list(folders.items())
+    pending = [(key, folder) for key, folder in folders.items() if steps_done(folder) < args.total_steps]
     running: list[tuple[subprocess.Popen, tuple[str, int]]] = []
     failures = []
     while pending or running:
