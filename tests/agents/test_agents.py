@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import torch
 
+from lilac.agents.distributions import DiagGaussian
 from lilac.agents.lilac import EpisodeEncoder, LILACAgent, LILACConfig
 from lilac.agents.sac import SACAgent, SACConfig, SoftActorCritic
 
@@ -140,7 +141,7 @@ def test_decoder_loss_covers_the_transitions_it_names(decode_context):
     torch.testing.assert_close(agent.decoder_loss(transitions, targets, mask, z, pick, z_pick), expected)
 
 
-@pytest.mark.parametrize("train_latent", ["sample", "mean"])
+@pytest.mark.parametrize("train_latent", ["sample", "mean", "prior"])
 def test_rl_latent_is_the_posterior_sample_or_its_mean(train_latent):
     config = LILACConfig(hidden=[16], latent_dim=3, encoder_hidden=[8], decoder_hidden=[8], prior_hidden=8,
                          random_steps=0, learning_starts=10_000, window_length=2, episode_windows=2, batch_size=8,
@@ -161,6 +162,26 @@ def test_rl_latent_is_the_posterior_sample_or_its_mean(train_latent):
         twin.sac.losses = lambda obs, *a, **k: latents.append(obs[:, 3:].clone()) or losses(obs, *a, **k)
         torch.manual_seed(noise_seed)
         twin.update()
-    assert torch.allclose(latents[0], latents[1]) == (train_latent == "mean")
+    assert torch.allclose(latents[0], latents[1]) == (train_latent != "sample")
     with pytest.raises(ValueError, match="train_latent"):
         LILACConfig(train_latent="mode")
+
+
+def test_prior_rl_latent_is_the_prediction_from_the_previous_posterior_means():
+    config = LILACConfig(hidden=[16], latent_dim=3, encoder_hidden=[8], decoder_hidden=[8], prior_hidden=8,
+                         train_latent="prior", prior_burn_in=1)
+    agent = LILACAgent(_space(3), _space(2), config, 0)
+    windows, span = 2, 4
+    torch.manual_seed(0)
+    posterior = DiagGaussian(torch.randn(windows * span, 3), torch.randn(windows * span, 3) * 0.1)
+    start = (torch.randn(1, windows, 8), torch.randn(1, windows, 8))
+    latents, eligible = agent.rl_latents(posterior, posterior.rsample(), start, windows, span)
+    means = posterior.mean.reshape(windows, span, 3)
+    for w in range(windows):
+        state = (start[0][:, w:w + 1], start[1][:, w:w + 1])
+        for j in range(1, span):
+            # One LSTM step at a time, as when acting, fed the previous episode's posterior mean.
+            prediction, state = agent.prior(means[w, j - 1].reshape(1, 1, 3), state)
+            torch.testing.assert_close(latents[w * span + j], prediction.mean[0, 0])
+    # Neither the window's first episode nor the burn-in one is drawn for J_Q.
+    assert eligible.tolist() == [0, 0, 1, 1] * windows

@@ -46,6 +46,12 @@ Parts and the choices where the paper is silent:
   gradient steps.
 - RL inputs: J_Q and J_pi read a sample of each transition's episode posterior (Algorithm 1), or
   with ``train_latent="mean"`` its mean, the same noiseless kind of latent the policy acts with.
+  With ``train_latent="prior"`` they read what the policy acted with: the prior's mean for the
+  episode, from the window's LSTM run on the previous episodes' posterior means (as when acting),
+  for transitions of the episodes after the window's burn-in and first one. A posterior of the
+  episode itself can carry hindsight (where this episode's hand went, not only where the goal was),
+  which a critic can fit returns with and which the policy never has while acting; the prior's
+  latent is formed before the episode. The latent is data to J_Q, so beta1 has no effect then.
 - Acting: the policy sees the prior's mean for the coming episode (``act_latent="mean"``; or a
   sample), the LSTM carried forward one step per episode with the previous posterior's mean.
 - Extension (the paper's Section 6 suggestion): with ``filter_within_episode``, every
@@ -71,6 +77,7 @@ from lilac.agents.replay import EpisodeReplay, subsample_steps
 from lilac.agents.sac import MetricAccumulator, OffPolicyAgent, SACConfig, SoftActorCritic, as_tensor, make_adam
 
 ACT_LATENT_CHOICES = ("mean", "sample")
+TRAIN_LATENT_CHOICES = ("sample", "mean", "prior")
 
 
 @dataclass
@@ -93,14 +100,14 @@ class LILACConfig(SACConfig):
     beta1: str = hp("step:10000:0:1", "weight of J_Q's gradient into the encoder, by gradient step")
     beta2: str = hp("ramp:10000:0:1e-6:1", "weight of J_KL's gradient into the encoder, by gradient step")
     act_latent: str = hp("mean", "latent the policy acts with: the prior's 'mean' or a 'sample'")
-    train_latent: str = hp("sample", "latent J_Q and J_pi train with: a 'sample' of q(z|tau) (Algorithm 1) or its 'mean'")
+    train_latent: str = hp("sample", "latent J_Q and J_pi train with: a 'sample' of q(z|tau) (Algorithm 1), its 'mean', or the 'prior' mean the policy acted with")
     filter_within_episode: bool = hp(False, "fuse the prior with the partial episode's posterior while acting")
     filter_every: int = hp(10, "steps between within-episode latent updates")
 
     def __post_init__(self):
-        for name in ("act_latent", "train_latent"):
-            if getattr(self, name) not in ACT_LATENT_CHOICES:
-                raise ValueError(f"{name} must be one of {ACT_LATENT_CHOICES}, got {getattr(self, name)!r}")
+        for name, choices in (("act_latent", ACT_LATENT_CHOICES), ("train_latent", TRAIN_LATENT_CHOICES)):
+            if getattr(self, name) not in choices:
+                raise ValueError(f"{name} must be one of {choices}, got {getattr(self, name)!r}")
         for name in ("latent_dim", "prior_hidden", "episode_windows", "window_length", "filter_every",
                      "context_steps"):
             if getattr(self, name) <= 0:
@@ -335,14 +342,15 @@ class LILACAgent(OffPolicyAgent):
 
         # One batch of transitions from those episodes, each with its episode's z, serves J_dec,
         # J_Q and J_pi: the decoder then costs as much as a critic, whatever the episode count.
-        mask = batch.mask.reshape(-1)
+        rl_latents, eligible = self.rl_latents(posterior, z, start, windows, span)
+        mask = (batch.mask * eligible.unsqueeze(1)).reshape(-1)
         pick = torch.multinomial(mask, config.batch_size, replacement=True, generator=self.generator)
         step = {name: getattr(batch, name).reshape(mask.shape[0], -1)[pick].squeeze(-1)
                 for name in ("obs", "action", "reward", "next_obs", "terminated")}
         # Each transition's episode's latent; the decoder always reads the sample (the ELBO's).
         episode_of_pick = pick // batch.mask.shape[1]
         z_pick = z[episode_of_pick]
-        z_rl = z_pick if config.train_latent == "sample" else posterior.mean[episode_of_pick]
+        z_rl = rl_latents[episode_of_pick]
         decoder_loss = self.decoder_loss(transitions, targets, batch.mask, z, pick, z_pick)
         z_fixed = z_rl.detach()
         losses = self.sac.losses(torch.cat([step["obs"], z_fixed], -1), step["action"], step["reward"],
@@ -358,6 +366,19 @@ class LILACAgent(OffPolicyAgent):
         losses.update(decoder_loss=decoder_loss, kl=kl_loss, posterior_std=posterior.log_std.exp().mean().detach(),
                       beta1=torch.tensor(beta1), beta2=torch.tensor(beta2))
         return losses
+
+    def rl_latents(self, posterior: DiagGaussian, z: torch.Tensor, start: tuple[torch.Tensor, torch.Tensor],
+                   windows: int, span: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Each sampled episode's latent for J_Q and J_pi, and which episodes J_Q may draw from."""
+        mode = self.config.train_latent
+        if mode != "prior":
+            return (z if mode == "sample" else posterior.mean), torch.ones(windows * span)
+        with torch.no_grad():
+            acted, _ = self.prior(posterior.mean.reshape(windows, span, -1)[:, :-1], start)
+        # Episode j of a window has the prediction made after episode j - 1; none for the first.
+        latents = torch.cat([torch.zeros_like(acted.mean[:, :1]), acted.mean], 1).reshape(windows * span, -1)
+        eligible = (torch.arange(span) > self.config.prior_burn_in).float().repeat(windows)
+        return latents, eligible
 
     def decoder_loss(self, transitions: torch.Tensor, targets: torch.Tensor, mask: torch.Tensor, z: torch.Tensor,
                      pick: torch.Tensor, z_pick: torch.Tensor) -> torch.Tensor:
