@@ -73,7 +73,7 @@ from lilac.agents.config import hp
 from lilac.agents.distributions import DiagGaussian, WeightSchedule, kl_divergence, product
 from lilac.agents.networks import mlp, scale_gradient
 from lilac.agents.normalization import RunningMeanStd
-from lilac.agents.replay import EpisodeReplay, subsample_steps
+from lilac.agents.replay import EpisodeBatch, EpisodeReplay, subsample_steps
 from lilac.agents.sac import MetricAccumulator, OffPolicyAgent, SACConfig, SoftActorCritic, as_tensor, make_adam
 
 ACT_LATENT_CHOICES = ("mean", "sample")
@@ -97,6 +97,7 @@ class LILACConfig(SACConfig):
     prior_burn_in: int = hp(0, "episodes the prior runs over before a window's scored ones, refreshing the stored LSTM state")
     context_steps: int = hp(32, "transitions drawn from each sampled episode for the inference network")
     decode_context: bool = hp(False, "J_dec on every context transition of the sampled episodes, not the SAC batch's")
+    rl_episodes: int = hp(0, "episodes drawn uniformly from the replay for J_Q, J_pi and J_dec (0: the windows' episodes, Algorithm 1's)")
     beta1: str = hp("step:10000:0:1", "weight of J_Q's gradient into the encoder, by gradient step")
     beta2: str = hp("ramp:10000:0:1e-6:1", "weight of J_KL's gradient into the encoder, by gradient step")
     act_latent: str = hp("mean", "latent the policy acts with: the prior's 'mean' or a 'sample'")
@@ -114,6 +115,10 @@ class LILACConfig(SACConfig):
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if self.prior_burn_in < 0:
             raise ValueError(f"prior_burn_in must be >= 0, got {self.prior_burn_in}")
+        if self.rl_episodes < 0:
+            raise ValueError(f"rl_episodes must be >= 0, got {self.rl_episodes}")
+        if self.rl_episodes and self.train_latent == "prior":
+            raise ValueError("train_latent='prior' needs the windows' prior predictions, so rl_episodes must be 0")
         WeightSchedule(self.beta1), WeightSchedule(self.beta2)
 
 
@@ -320,10 +325,7 @@ class LILACAgent(OffPolicyAgent):
         burn_in = config.prior_burn_in
         batch, span = self.replay.sample_windows(config.episode_windows, burn_in + config.window_length,
                                                  self.generator)
-        batch = subsample_steps(batch, config.context_steps, self.generator)
-        transitions, targets = transition_rows(batch.obs, batch.action, batch.reward, batch.next_obs)
-        posterior = self.encoder(self.scales.transition(transitions), batch.mask)
-        z = posterior.rsample()                                             # (windows * span, latent)
+        batch, transitions, targets, posterior, z = self.encode(batch)      # z: (windows * span, latent)
 
         # J_KL over each window: the prior starts from the LSTM state stored with the window's second
         # episode when the agent acted in it, is fed each previous episode's posterior sample, and is
@@ -342,7 +344,15 @@ class LILACAgent(OffPolicyAgent):
 
         # One batch of transitions from those episodes, each with its episode's z, serves J_dec,
         # J_Q and J_pi: the decoder then costs as much as a critic, whatever the episode count.
-        rl_latents, eligible = self.rl_latents(posterior, z, start, windows, span)
+        # With ``rl_episodes`` that batch comes from episodes drawn uniformly from the whole replay
+        # instead: a window's consecutive episodes are alike (the task drifts slowly), so the
+        # windows' 20 episodes are a narrow slice of the replay for a critic to learn from.
+        if config.rl_episodes:
+            positions = torch.randint(self.replay.num_episodes, (config.rl_episodes,), generator=self.generator)
+            batch, transitions, targets, posterior, z = self.encode(self.replay.gather_episodes(positions.tolist()))
+            rl_latents, eligible = (z if config.train_latent == "sample" else posterior.mean), torch.ones(len(z))
+        else:
+            rl_latents, eligible = self.rl_latents(posterior, z, start, windows, span)
         mask = (batch.mask * eligible.unsqueeze(1)).reshape(-1)
         pick = torch.multinomial(mask, config.batch_size, replacement=True, generator=self.generator)
         step = {name: getattr(batch, name).reshape(mask.shape[0], -1)[pick].squeeze(-1)
@@ -366,6 +376,15 @@ class LILACAgent(OffPolicyAgent):
         losses.update(decoder_loss=decoder_loss, kl=kl_loss, posterior_std=posterior.log_std.exp().mean().detach(),
                       beta1=torch.tensor(beta1), beta2=torch.tensor(beta2))
         return losses
+
+    def encode(self, episodes: EpisodeBatch
+               ) -> tuple[EpisodeBatch, torch.Tensor, torch.Tensor, DiagGaussian, torch.Tensor]:
+        """Draw each episode's context steps and encode them: (context batch, its transition rows, its
+        decoder targets, q(z | tau) per episode, a sample of it)."""
+        batch = subsample_steps(episodes, self.config.context_steps, self.generator)
+        transitions, targets = transition_rows(batch.obs, batch.action, batch.reward, batch.next_obs)
+        posterior = self.encoder(self.scales.transition(transitions), batch.mask)
+        return batch, transitions, targets, posterior, posterior.rsample()
 
     def rl_latents(self, posterior: DiagGaussian, z: torch.Tensor, start: tuple[torch.Tensor, torch.Tensor],
                    windows: int, span: int) -> tuple[torch.Tensor, torch.Tensor]:
