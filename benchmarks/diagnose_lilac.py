@@ -69,8 +69,8 @@ def play(trainer: Trainer, z: torch.Tensor, task_index: int) -> float:
     episode_return = 0.0
     while True:
         with torch.no_grad():
-            action, _ = agent.sac.actor(torch.cat([torch.as_tensor(obs, dtype=torch.float32)[None], z], -1),
-                                        deterministic=True)
+            state = agent.rl_observation(torch.as_tensor(obs, dtype=torch.float32)[None])
+            action, _ = agent.sac.actor(torch.cat([state, z], -1), deterministic=True)
         action = action[0].numpy()
         next_obs, reward, terminated, truncated, _ = env.step(action)
         agent.recorder.add(obs, action, reward, next_obs, terminated)

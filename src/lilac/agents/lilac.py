@@ -97,6 +97,7 @@ class LILACConfig(SACConfig):
     prior_burn_in: int = hp(0, "episodes the prior runs over before a window's scored ones, refreshing the stored LSTM state")
     context_steps: int = hp(32, "transitions drawn from each sampled episode for the inference network")
     decode_context: bool = hp(False, "J_dec on every context transition of the sampled episodes, not the SAC batch's")
+    standardize_rl_obs: bool = hp(False, "actor and critic read observations standardised by the encoder's running statistics")
     rl_episodes: int = hp(0, "episodes drawn uniformly from the replay for J_Q, J_pi and J_dec (0: the windows' episodes, Algorithm 1's)")
     beta1: str = hp("step:10000:0:1", "weight of J_Q's gradient into the encoder, by gradient step")
     beta2: str = hp("ramp:10000:0:1e-6:1", "weight of J_KL's gradient into the encoder, by gradient step")
@@ -185,6 +186,10 @@ class TransitionScales:
 
     def transition(self, raw: torch.Tensor) -> torch.Tensor:
         return (raw - self.t_mean) / self.t_std
+
+    def observation(self, raw_obs: torch.Tensor) -> torch.Tensor:
+        """Observations standardised by the running statistics of the transitions' s."""
+        return (raw_obs - self.t_mean[:self.obs_dim]) / self.t_std[:self.obs_dim]
 
     def decoder_input(self, raw_transition: torch.Tensor) -> torch.Tensor:
         """The standardised (s, a) part of a transition."""
@@ -275,8 +280,14 @@ class LILACAgent(OffPolicyAgent):
                 return belief.rsample()
         return belief.mean
 
+    def rl_observation(self, obs: torch.Tensor) -> torch.Tensor:
+        """What the actor and critic read of s: as it is, or with ``standardize_rl_obs`` in units of its
+        running spread, the scale the latent has (Sawyer's hand spreads a few centimetres while each
+        latent coordinate spreads about 1, so raw, the latent dominates the networks' first layer)."""
+        return self.scales.observation(obs) if self.config.standardize_rl_obs else obs
+
     def policy_action(self, obs: np.ndarray) -> np.ndarray:
-        action, _ = self.sac.actor(torch.cat([as_tensor(obs).unsqueeze(0), self.z_act], dim=-1))
+        action, _ = self.sac.actor(torch.cat([self.rl_observation(as_tensor(obs).unsqueeze(0)), self.z_act], dim=-1))
         return action.squeeze(0).numpy()
 
     def record(self, obs, action, reward, next_obs, terminated, truncated, info) -> None:
@@ -363,9 +374,10 @@ class LILACAgent(OffPolicyAgent):
         z_rl = rl_latents[episode_of_pick]
         decoder_loss = self.decoder_loss(transitions, targets, batch.mask, z, pick, z_pick)
         z_fixed = z_rl.detach()
-        losses = self.sac.losses(torch.cat([step["obs"], z_fixed], -1), step["action"], step["reward"],
-                                 torch.cat([step["next_obs"], z_fixed], -1), step["terminated"],
-                                 critic_grad_obs=torch.cat([step["obs"], scale_gradient(z_rl, beta1)], -1))
+        obs, next_obs = self.rl_observation(step["obs"]), self.rl_observation(step["next_obs"])
+        losses = self.sac.losses(torch.cat([obs, z_fixed], -1), step["action"], step["reward"],
+                                 torch.cat([next_obs, z_fixed], -1), step["terminated"],
+                                 critic_grad_obs=torch.cat([obs, scale_gradient(z_rl, beta1)], -1))
 
         total = losses["critic_loss"] + losses["actor_loss"] + losses["alpha_loss"] + decoder_loss + kl_loss
         self.optimizer.zero_grad(set_to_none=True)
