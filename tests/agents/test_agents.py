@@ -192,6 +192,34 @@ def test_rl_batch_comes_from_the_windows_or_from_uniformly_drawn_episodes(rl_epi
         LILACConfig(rl_episodes=8, train_latent="prior")
 
 
+@pytest.mark.parametrize("standardize", [False, True])
+def test_actor_and_critic_read_raw_or_standardised_observations(standardize):
+    config = LILACConfig(hidden=[16], latent_dim=3, encoder_hidden=[8], decoder_hidden=[8], prior_hidden=8,
+                         random_steps=0, learning_starts=10_000, window_length=1, episode_windows=2, batch_size=8,
+                         standardize_rl_obs=standardize)
+    agent = LILACAgent(_space(3), _space(2), config, 0)
+    rng = np.random.default_rng(0)
+    for episode in range(1, 4):
+        agent.begin_episode(np.zeros(3), {})
+        for _ in range(6):
+            obs = 5.0 + 0.01 * rng.normal(size=3)          # centimetres around a far point
+            agent.record(obs, agent.act(obs), 0.0, obs, False, False, {})
+        agent.end_episode(episode)
+    seen = []
+    agent.sac.actor.register_forward_hook(lambda module, args, out: seen.append(args[0][0, :3].clone()))
+    obs = np.full(3, 5.01, np.float32)
+    agent.act(obs)
+    expected = (torch.as_tensor(obs) - agent.scales.t_mean[:3]) / agent.scales.t_std[:3] if standardize \
+        else torch.as_tensor(obs)
+    torch.testing.assert_close(seen[0], expected)
+    losses = agent.sac.losses
+    critic_inputs = []
+    agent.sac.losses = lambda obs, *a, **k: critic_inputs.append(obs[:, :3].clone()) or losses(obs, *a, **k)
+    agent.update()
+    # Standardised, the stored centimetre-scale observations spread about 1 around 0.
+    assert (critic_inputs[0].abs().mean() < 3.0) == standardize
+
+
 def test_prior_rl_latent_is_the_prediction_from_the_previous_posterior_means():
     config = LILACConfig(hidden=[16], latent_dim=3, encoder_hidden=[8], decoder_hidden=[8], prior_hidden=8,
                          train_latent="prior", prior_burn_in=1)
