@@ -167,6 +167,31 @@ def test_rl_latent_is_the_posterior_sample_or_its_mean(train_latent):
         LILACConfig(train_latent="mode")
 
 
+@pytest.mark.parametrize("rl_episodes", [0, 16])
+def test_rl_batch_comes_from_the_windows_or_from_uniformly_drawn_episodes(rl_episodes):
+    config = LILACConfig(hidden=[16], latent_dim=3, encoder_hidden=[8], decoder_hidden=[8], prior_hidden=8,
+                         random_steps=0, learning_starts=10_000, window_length=2, episode_windows=2, batch_size=64,
+                         rl_episodes=rl_episodes)
+    agent = LILACAgent(_space(3), _space(2), config, 0)
+    for episode in range(1, 31):
+        agent.begin_episode(np.zeros(3), {})
+        for step in range(4):
+            obs = np.array([episode, step, 0.0])            # the episode's number in every observation
+            agent.record(obs, agent.act(obs), 0.0, obs, False, False, {})
+        agent.end_episode(episode)
+    seen = []
+    losses = agent.sac.losses
+    agent.sac.losses = lambda obs, *a, **k: seen.append(obs[:, 0].clone()) or losses(obs, *a, **k)
+    agent.update()
+    episodes = set(seen[0].tolist())
+    # Two windows of three consecutive episodes hold at most six; 16 uniform draws from 30 reach more.
+    assert (len(episodes) <= 6) == (rl_episodes == 0), episodes
+    with pytest.raises(ValueError, match="rl_episodes"):
+        LILACConfig(rl_episodes=-1)
+    with pytest.raises(ValueError, match="rl_episodes"):
+        LILACConfig(rl_episodes=8, train_latent="prior")
+
+
 @pytest.mark.parametrize("standardize", [False, True])
 def test_actor_and_critic_read_raw_or_standardised_observations(standardize):
     config = LILACConfig(hidden=[16], latent_dim=3, encoder_hidden=[8], decoder_hidden=[8], prior_hidden=8,

@@ -98,6 +98,7 @@ class LILACConfig(SACConfig):
     context_steps: int = hp(32, "transitions drawn from each sampled episode for the inference network")
     decode_context: bool = hp(False, "J_dec on every context transition of the sampled episodes, not the SAC batch's")
     standardize_rl_obs: bool = hp(False, "actor and critic read observations standardised by the encoder's running statistics")
+    rl_episodes: int = hp(0, "episodes drawn uniformly from the replay for J_Q, J_pi and J_dec (0: the windows' episodes, Algorithm 1's)")
     beta1: str = hp("step:10000:0:1", "weight of J_Q's gradient into the encoder, by gradient step")
     beta2: str = hp("ramp:10000:0:1e-6:1", "weight of J_KL's gradient into the encoder, by gradient step")
     act_latent: str = hp("mean", "latent the policy acts with: the prior's 'mean' or a 'sample'")
@@ -115,6 +116,10 @@ class LILACConfig(SACConfig):
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if self.prior_burn_in < 0:
             raise ValueError(f"prior_burn_in must be >= 0, got {self.prior_burn_in}")
+        if self.rl_episodes < 0:
+            raise ValueError(f"rl_episodes must be >= 0, got {self.rl_episodes}")
+        if self.rl_episodes and self.train_latent == "prior":
+            raise ValueError("train_latent='prior' needs the windows' prior predictions, so rl_episodes must be 0")
         WeightSchedule(self.beta1), WeightSchedule(self.beta2)
 
 
@@ -350,7 +355,15 @@ class LILACAgent(OffPolicyAgent):
 
         # One batch of transitions from those episodes, each with its episode's z, serves J_dec,
         # J_Q and J_pi: the decoder then costs as much as a critic, whatever the episode count.
-        rl_latents, eligible = self.rl_latents(posterior, z, start, windows, span)
+        # With ``rl_episodes`` that batch comes from episodes drawn uniformly from the whole replay
+        # instead: a window's consecutive episodes are alike (the task drifts slowly), so the
+        # windows' 20 episodes are a narrow slice of the replay for a critic to learn from.
+        if config.rl_episodes:
+            positions = torch.randint(self.replay.num_episodes, (config.rl_episodes,), generator=self.generator)
+            batch, transitions, targets, posterior, z = self.encode(self.replay.gather_episodes(positions.tolist()))
+            rl_latents, eligible = (z if config.train_latent == "sample" else posterior.mean), torch.ones(len(z))
+        else:
+            rl_latents, eligible = self.rl_latents(posterior, z, start, windows, span)
         mask = (batch.mask * eligible.unsqueeze(1)).reshape(-1)
         pick = torch.multinomial(mask, config.batch_size, replacement=True, generator=self.generator)
         step = {name: getattr(batch, name).reshape(mask.shape[0], -1)[pick].squeeze(-1)
