@@ -52,6 +52,10 @@ Parts and the choices where the paper is silent:
   episode itself can carry hindsight (where this episode's hand went, not only where the goal was),
   which a critic can fit returns with and which the policy never has while acting; the prior's
   latent is formed before the episode. The latent is data to J_Q, so beta1 has no effect then.
+- Two options, off by default, from the README's Sawyer ablations: ``standardize_rl_obs`` gives the
+  actor and critic observations in units of their running spread (the state then weighs like the
+  latent in the networks' first layer), and ``rl_episodes`` N draws J_Q's, J_pi's and J_dec's batch
+  from N episodes drawn uniformly from the replay instead of from the windows.
 - Acting: the policy sees the prior's mean for the coming episode (``act_latent="mean"``; or a
   sample), the LSTM carried forward one step per episode with the previous posterior's mean.
 - Extension (the paper's Section 6 suggestion): with ``filter_within_episode``, every
