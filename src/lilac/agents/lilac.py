@@ -364,19 +364,22 @@ class LILACAgent(OffPolicyAgent):
         # windows' 20 episodes are a narrow slice of the replay for a critic to learn from.
         if config.rl_episodes:
             positions = torch.randint(self.replay.num_episodes, (config.rl_episodes,), generator=self.generator)
-            batch, transitions, targets, posterior, z = self.encode(self.replay.gather_episodes(positions.tolist()))
-            rl_latents, eligible = (z if config.train_latent == "sample" else posterior.mean), torch.ones(len(z))
+            rl_batch, rl_transitions, rl_targets, rl_posterior, rl_z = self.encode(
+                self.replay.gather_episodes(positions.tolist()))
+            rl_latents = rl_z if config.train_latent == "sample" else rl_posterior.mean
+            eligible = torch.ones(config.rl_episodes)
         else:
+            rl_batch, rl_transitions, rl_targets, rl_z = batch, transitions, targets, z
             rl_latents, eligible = self.rl_latents(posterior, z, start, windows, span)
-        mask = (batch.mask * eligible.unsqueeze(1)).reshape(-1)
+        mask = (rl_batch.mask * eligible.unsqueeze(1)).reshape(-1)
         pick = torch.multinomial(mask, config.batch_size, replacement=True, generator=self.generator)
-        step = {name: getattr(batch, name).reshape(mask.shape[0], -1)[pick].squeeze(-1)
+        step = {name: getattr(rl_batch, name).reshape(mask.shape[0], -1)[pick].squeeze(-1)
                 for name in ("obs", "action", "reward", "next_obs", "terminated")}
         # Each transition's episode's latent; the decoder always reads the sample (the ELBO's).
-        episode_of_pick = pick // batch.mask.shape[1]
-        z_pick = z[episode_of_pick]
+        episode_of_pick = pick // rl_batch.mask.shape[1]
+        z_pick = rl_z[episode_of_pick]
         z_rl = rl_latents[episode_of_pick]
-        decoder_loss = self.decoder_loss(transitions, targets, batch.mask, z, pick, z_pick)
+        decoder_loss = self.decoder_loss(rl_transitions, rl_targets, rl_batch.mask, rl_z, pick, z_pick)
         z_fixed = z_rl.detach()
         obs, next_obs = self.rl_observation(step["obs"]), self.rl_observation(step["next_obs"])
         losses = self.sac.losses(torch.cat([obs, z_fixed], -1), step["action"], step["reward"],
