@@ -141,19 +141,29 @@ def test_decoder_loss_covers_the_transitions_it_names(decode_context):
     torch.testing.assert_close(agent.decoder_loss(transitions, targets, mask, z, pick, z_pick), expected)
 
 
+#: A small LILAC that only acts (no update before 10,000 steps) unless a test calls update().
+ACTING_LILAC = dict(hidden=[16], latent_dim=3, encoder_hidden=[8], decoder_hidden=[8], prior_hidden=8,
+                    random_steps=0, learning_starts=10_000, episode_windows=2)
+
+
+def _lived_agent(episodes: int, steps: int, observe, reward=lambda rng: 0.0, **config) -> LILACAgent:
+    """A LILAC agent that has played and stored ``episodes`` episodes of ``steps`` steps, observing
+    ``observe(episode, step, rng)`` (and that observation again as the next one)."""
+    agent = LILACAgent(_space(3), _space(2), LILACConfig(**ACTING_LILAC, **config), 0)
+    rng = np.random.default_rng(0)
+    for episode in range(1, episodes + 1):
+        agent.begin_episode(np.zeros(3), {})
+        for step in range(steps):
+            obs = observe(episode, step, rng)
+            agent.record(obs, agent.act(obs), reward(rng), obs, False, False, {})
+        agent.end_episode(episode)
+    return agent
+
+
 @pytest.mark.parametrize("train_latent", ["sample", "mean", "prior"])
 def test_rl_latent_is_the_posterior_sample_or_its_mean(train_latent):
-    config = LILACConfig(hidden=[16], latent_dim=3, encoder_hidden=[8], decoder_hidden=[8], prior_hidden=8,
-                         random_steps=0, learning_starts=10_000, window_length=2, episode_windows=2, batch_size=8,
-                         train_latent=train_latent)
-    agent = LILACAgent(_space(3), _space(2), config, 0)
-    rng = np.random.default_rng(0)
-    for episode in range(1, 5):
-        agent.begin_episode(np.zeros(3), {})
-        for _ in range(4):
-            obs = rng.normal(size=3)
-            agent.record(obs, agent.act(obs), float(rng.normal()), obs + 0.1, False, False, {})
-        agent.end_episode(episode)
+    agent = _lived_agent(4, 4, lambda episode, step, rng: rng.normal(size=3), lambda rng: float(rng.normal()),
+                         window_length=2, batch_size=8, train_latent=train_latent)
     latents = []
     for noise_seed in (1, 2):
         # The same agent, windows and transitions; only the reparameterisation noise differs.
@@ -169,16 +179,9 @@ def test_rl_latent_is_the_posterior_sample_or_its_mean(train_latent):
 
 @pytest.mark.parametrize("rl_episodes", [0, 16])
 def test_rl_batch_comes_from_the_windows_or_from_uniformly_drawn_episodes(rl_episodes):
-    config = LILACConfig(hidden=[16], latent_dim=3, encoder_hidden=[8], decoder_hidden=[8], prior_hidden=8,
-                         random_steps=0, learning_starts=10_000, window_length=2, episode_windows=2, batch_size=64,
-                         rl_episodes=rl_episodes)
-    agent = LILACAgent(_space(3), _space(2), config, 0)
-    for episode in range(1, 31):
-        agent.begin_episode(np.zeros(3), {})
-        for step in range(4):
-            obs = np.array([episode, step, 0.0])            # the episode's number in every observation
-            agent.record(obs, agent.act(obs), 0.0, obs, False, False, {})
-        agent.end_episode(episode)
+    # The episode's number in every observation.
+    agent = _lived_agent(30, 4, lambda episode, step, rng: np.array([episode, step, 0.0]),
+                         window_length=2, batch_size=64, rl_episodes=rl_episodes)
     seen = []
     losses = agent.sac.losses
     agent.sac.losses = lambda obs, *a, **k: seen.append(obs[:, 0].clone()) or losses(obs, *a, **k)
@@ -194,17 +197,9 @@ def test_rl_batch_comes_from_the_windows_or_from_uniformly_drawn_episodes(rl_epi
 
 @pytest.mark.parametrize("standardize", [False, True])
 def test_actor_and_critic_read_raw_or_standardised_observations(standardize):
-    config = LILACConfig(hidden=[16], latent_dim=3, encoder_hidden=[8], decoder_hidden=[8], prior_hidden=8,
-                         random_steps=0, learning_starts=10_000, window_length=1, episode_windows=2, batch_size=8,
-                         standardize_rl_obs=standardize)
-    agent = LILACAgent(_space(3), _space(2), config, 0)
-    rng = np.random.default_rng(0)
-    for episode in range(1, 4):
-        agent.begin_episode(np.zeros(3), {})
-        for _ in range(6):
-            obs = 5.0 + 0.01 * rng.normal(size=3)          # centimetres around a far point
-            agent.record(obs, agent.act(obs), 0.0, obs, False, False, {})
-        agent.end_episode(episode)
+    # Centimetres around a far point.
+    agent = _lived_agent(3, 6, lambda episode, step, rng: 5.0 + 0.01 * rng.normal(size=3),
+                         window_length=1, batch_size=8, standardize_rl_obs=standardize)
     seen = []
     agent.sac.actor.register_forward_hook(lambda module, args, out: seen.append(args[0][0, :3].clone()))
     obs = np.full(3, 5.01, np.float32)
