@@ -71,6 +71,36 @@ def test_agent_stores_termination_not_truncation():
     assert agent.replay.data["terminated"][:8].tolist() == [0, 0, 0, 0, 0, 0, 0, 1]
 
 
+@pytest.mark.parametrize("standardize", [False, True])
+def test_sac_actor_and_critic_read_raw_or_standardised_observations(standardize):
+    config = SACConfig(hidden=[8], random_steps=0, learning_starts=0, batch_size=16, standardize_obs=standardize)
+    agent = SACAgent(_space(3), _space(2), config, 0)
+    rng = np.random.default_rng(0)
+    # Centimetres around a far point, in two episodes.
+    lived = 5.0 + 0.01 * rng.normal(size=(12, 3)).astype(np.float32)
+    for episode, rows in enumerate((lived[:6], lived[6:]), start=1):
+        agent.begin_episode(rows[0], {})
+        for obs in rows:
+            agent.record(obs, agent.act(obs), 0.0, obs, False, False, {})
+        agent.end_episode(episode)
+    # Up to the pseudo-sample the statistics start from.
+    torch.testing.assert_close(agent.obs_scale.mean, torch.as_tensor(lived.mean(0)), rtol=1e-4, atol=0.0)
+    seen = []
+    agent.model.actor.register_forward_hook(lambda module, args, out: seen.append(args[0].clone()))
+    obs = lived[0]
+    agent.act(obs)
+    expected = (torch.as_tensor(obs) - agent.obs_scale.mean) / agent.obs_scale.std if standardize \
+        else torch.as_tensor(obs)
+    torch.testing.assert_close(seen[0][0], expected)
+    agent.update()
+    # The update's actor inputs (current and next observations): standardised, they spread about 1 around 0.
+    assert (seen[-1].abs().mean() < 3.0) == standardize
+    # The statistics are part of the agent's state.
+    restored = SACAgent(_space(3), _space(2), config, 0)
+    restored.load_state_dict(agent.state_dict())
+    torch.testing.assert_close(restored.obs_scale.std, agent.obs_scale.std)
+
+
 def test_lilac_acts_with_prior_carried_one_step_per_episode():
     config = LILACConfig(hidden=[16], latent_dim=3, encoder_hidden=[8], decoder_hidden=[8], prior_hidden=8,
                          random_steps=0, learning_starts=0, window_length=2, episode_windows=2, batch_size=8)
@@ -199,12 +229,12 @@ def test_rl_batch_comes_from_the_windows_or_from_uniformly_drawn_episodes(rl_epi
 def test_actor_and_critic_read_raw_or_standardised_observations(standardize):
     # Centimetres around a far point.
     agent = _lived_agent(3, 6, lambda episode, step, rng: 5.0 + 0.01 * rng.normal(size=3),
-                         window_length=1, batch_size=8, standardize_rl_obs=standardize)
+                         window_length=1, batch_size=8, standardize_obs=standardize)
     seen = []
     agent.sac.actor.register_forward_hook(lambda module, args, out: seen.append(args[0][0, :3].clone()))
     obs = np.full(3, 5.01, np.float32)
     agent.act(obs)
-    expected = (torch.as_tensor(obs) - agent.scales.t_mean[:3]) / agent.scales.t_std[:3] if standardize \
+    expected = (torch.as_tensor(obs) - agent.scales.transitions.mean[:3]) / agent.scales.transitions.std[:3] if standardize \
         else torch.as_tensor(obs)
     torch.testing.assert_close(seen[0], expected)
     losses = agent.sac.losses

@@ -235,6 +235,9 @@ def test_filter_on_means_is_noiseless_and_conditions_on_its_means():
     assert not torch.equal(sampled.z1, sampled.z1_dist.mean)
     with pytest.raises(ValueError, match="critic_latent"):
         SLACConfig(critic_latent="mode")
+    # SAC's input option has no meaning for SLAC's latent critics; it is refused, not ignored.
+    with pytest.raises(ValueError, match="standardize_obs"):
+        SLACConfig(standardize_obs=True)
 
 
 def test_model_updates_every_n_gradient_steps_while_sac_updates_every_step():

@@ -52,7 +52,7 @@ Parts and the choices where the paper is silent:
   episode itself can carry hindsight (where this episode's hand went, not only where the goal was),
   which a critic can fit returns with and which the policy never has while acting; the prior's
   latent is formed before the episode. The latent is data to J_Q, so beta1 has no effect then.
-- Two options, off by default, from the README's Sawyer ablations: ``standardize_rl_obs`` gives the
+- Two options, off by default, from the README's Sawyer ablations: ``standardize_obs`` (SAC's option) gives the
   actor and critic observations in units of their running spread (the state then weighs like the
   latent in the networks' first layer), and ``rl_episodes`` N draws J_Q's, J_pi's and J_dec's batch
   from N episodes drawn uniformly from the replay instead of from the windows.
@@ -76,7 +76,7 @@ from torch import nn
 from lilac.agents.config import hp
 from lilac.agents.distributions import DiagGaussian, WeightSchedule, kl_divergence, product
 from lilac.agents.networks import mlp, scale_gradient
-from lilac.agents.normalization import RunningMeanStd
+from lilac.agents.normalization import RunningStandardizer
 from lilac.agents.replay import EpisodeBatch, EpisodeReplay, subsample_steps
 from lilac.agents.sac import MetricAccumulator, OffPolicyAgent, SACConfig, SoftActorCritic, as_tensor, make_adam
 
@@ -101,7 +101,6 @@ class LILACConfig(SACConfig):
     prior_burn_in: int = hp(0, "episodes the prior runs over before a window's scored ones, refreshing the stored LSTM state")
     context_steps: int = hp(32, "transitions drawn from each sampled episode for the inference network")
     decode_context: bool = hp(False, "J_dec on every context transition of the sampled episodes, not the SAC batch's")
-    standardize_rl_obs: bool = hp(False, "actor and critic read observations standardised by the encoder's running statistics")
     rl_episodes: int = hp(0, "episodes drawn uniformly from the replay for J_Q, J_pi and J_dec (0: the windows' episodes, Algorithm 1's)")
     beta1: str = hp("step:10000:0:1", "weight of J_Q's gradient into the encoder, by gradient step")
     beta2: str = hp("ramp:10000:0:1e-6:1", "weight of J_KL's gradient into the encoder, by gradient step")
@@ -173,34 +172,27 @@ class TransitionScales:
 
     def __init__(self, obs_dim: int, action_dim: int):
         self.obs_dim, self.action_dim = obs_dim, action_dim
-        self.transitions = RunningMeanStd((2 * obs_dim + action_dim + 1,))
-        self.targets = RunningMeanStd((obs_dim + 1,))
-        self._refresh()
-
-    def _refresh(self) -> None:
-        self.t_mean, self.t_std = (torch.as_tensor(x, dtype=torch.float32)
-                                   for x in (self.transitions.mean, self.transitions.std()))
-        self.y_mean, self.y_std = (torch.as_tensor(x, dtype=torch.float32)
-                                   for x in (self.targets.mean, self.targets.std()))
+        self.transitions = RunningStandardizer(2 * obs_dim + action_dim + 1)
+        self.targets = RunningStandardizer(obs_dim + 1)
 
     def update(self, transitions: torch.Tensor, targets: torch.Tensor) -> None:
-        self.transitions.update_batch(transitions.numpy())
-        self.targets.update_batch(targets.numpy())
-        self._refresh()
+        self.transitions.update(transitions)
+        self.targets.update(targets)
 
     def transition(self, raw: torch.Tensor) -> torch.Tensor:
-        return (raw - self.t_mean) / self.t_std
+        return self.transitions(raw)
 
     def observation(self, raw_obs: torch.Tensor) -> torch.Tensor:
         """Observations standardised by the running statistics of the transitions' s."""
-        return (raw_obs - self.t_mean[:self.obs_dim]) / self.t_std[:self.obs_dim]
+        s = slice(0, self.obs_dim)
+        return (raw_obs - self.transitions.mean[s]) / self.transitions.std[s]
 
     def decoder_input(self, raw_transition: torch.Tensor) -> torch.Tensor:
         """The standardised (s, a) part of a transition."""
         return self.transition(raw_transition)[..., :self.obs_dim + self.action_dim]
 
     def target(self, targets: torch.Tensor) -> torch.Tensor:
-        return (targets - self.y_mean) / self.y_std
+        return self.targets(targets)
 
     def state_dict(self) -> dict[str, Any]:
         return {"transitions": self.transitions.state_dict(), "targets": self.targets.state_dict()}
@@ -208,7 +200,6 @@ class TransitionScales:
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.transitions.load_state_dict(state["transitions"])
         self.targets.load_state_dict(state["targets"])
-        self._refresh()
 
 
 def transition_rows(obs, action, reward, next_obs) -> tuple[torch.Tensor, torch.Tensor]:
@@ -285,10 +276,10 @@ class LILACAgent(OffPolicyAgent):
         return belief.mean
 
     def rl_observation(self, obs: torch.Tensor) -> torch.Tensor:
-        """What the actor and critic read of s: as it is, or with ``standardize_rl_obs`` in units of its
+        """What the actor and critic read of s: as it is, or with ``standardize_obs`` in units of its
         running spread, the scale the latent has (Sawyer's hand spreads a few centimetres while each
         latent coordinate spreads about 1, so raw, the latent dominates the networks' first layer)."""
-        return self.scales.observation(obs) if self.config.standardize_rl_obs else obs
+        return self.scales.observation(obs) if self.config.standardize_obs else obs
 
     def policy_action(self, obs: np.ndarray) -> np.ndarray:
         action, _ = self.sac.actor(torch.cat([self.rl_observation(as_tensor(obs).unsqueeze(0)), self.z_act], dim=-1))

@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import torch
 
 #: The statistics start as a pseudo-sample of this weight with mean 0 and variance 1, so that the first
 #: real samples are not divided by a zero spread.
@@ -50,3 +51,29 @@ class RunningMeanStd:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.mean, self.var, self.count = state["mean"].copy(), state["var"].copy(), state["count"]
+
+
+class RunningStandardizer:
+    """Rows in units of the running mean and spread of the rows seen so far, as float32 tensors."""
+
+    def __init__(self, dim: int):
+        self.stats = RunningMeanStd((dim,))
+        self._refresh()
+
+    def _refresh(self) -> None:
+        self.mean, self.std = (torch.as_tensor(x, dtype=torch.float32) for x in (self.stats.mean, self.stats.std()))
+
+    def update(self, rows: np.ndarray | torch.Tensor) -> None:
+        """Add a batch of rows (N, dim) to the statistics."""
+        self.stats.update_batch(np.asarray(rows))
+        self._refresh()
+
+    def __call__(self, raw: torch.Tensor) -> torch.Tensor:
+        return (raw - self.mean) / self.std
+
+    def state_dict(self) -> dict[str, Any]:
+        return self.stats.state_dict()
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.stats.load_state_dict(state)
+        self._refresh()

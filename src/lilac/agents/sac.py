@@ -24,6 +24,7 @@ import torch
 
 from lilac.agents.config import hp
 from lilac.agents.networks import TanhGaussianActor, TwinQ, polyak_update
+from lilac.agents.normalization import RunningStandardizer
 from lilac.agents.replay import EpisodeReplay
 
 
@@ -44,6 +45,7 @@ class SACConfig:
     updates_per_step: float = hp(1.0, "gradient steps per environment step, run at each episode's end")
     init_alpha: float = hp(0.1, "initial temperature (see README: 1.0 swamps rewards of a tenth per step)")
     target_entropy_scale: float = hp(1.0, "target entropy = -scale * action dimension")
+    standardize_obs: bool = hp(False, "actor and critic read observations in units of the running mean and spread of those lived so far")
 
 
 def as_tensor(x: np.ndarray) -> torch.Tensor:
@@ -245,12 +247,21 @@ class SACAgent(OffPolicyAgent):
                          EpisodeReplay(config.replay_capacity, obs_dim, int(np.prod(action_space.shape))), seed)
         self.model = SoftActorCritic(obs_dim, action_space, config)
         self.optimizer = make_adam(self.model.param_groups(config))
+        self.obs_scale = RunningStandardizer(obs_dim)
+
+    def observation(self, obs: torch.Tensor) -> torch.Tensor:
+        """What the actor and critic read of s: as it is, or with ``standardize_obs`` in units of the
+        observations' running spread (Sawyer's hand spreads a few centimetres, the oracle's goal
+        coordinates tens of them, Half-Cheetah's joint velocities several units)."""
+        return self.obs_scale(obs) if self.config.standardize_obs else obs
 
     def policy_action(self, obs: np.ndarray) -> np.ndarray:
-        action, _ = self.model.actor(as_tensor(obs).unsqueeze(0))
+        action, _ = self.model.actor(self.observation(as_tensor(obs).unsqueeze(0)))
         return action.squeeze(0).numpy()
 
     def end_episode(self, episode: int) -> dict[str, float]:
+        # The statistics grow by whole episodes, as LILAC's do, so both read the same units.
+        self.obs_scale.update(np.stack(self.recorder.obs))
         metrics = MetricAccumulator()
         for _ in range(self.store_episode(episode)):
             metrics.add(self.update())
@@ -258,8 +269,8 @@ class SACAgent(OffPolicyAgent):
 
     def update(self) -> dict[str, torch.Tensor]:
         batch = self.replay.sample_transitions(self.config.batch_size, self.generator)
-        losses = self.model.losses(batch["obs"], batch["action"], batch["reward"], batch["next_obs"],
-                                   batch["terminated"])
+        losses = self.model.losses(self.observation(batch["obs"]), batch["action"], batch["reward"],
+                                   self.observation(batch["next_obs"]), batch["terminated"])
         self.optimizer.zero_grad(set_to_none=True)
         (losses["critic_loss"] + losses["actor_loss"] + losses["alpha_loss"]).backward()
         self.optimizer.step()
@@ -268,9 +279,11 @@ class SACAgent(OffPolicyAgent):
         return losses
 
     def state_dict(self) -> dict[str, Any]:
-        return {**super().state_dict(), "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict()}
+        return {**super().state_dict(), "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
+                "obs_scale": self.obs_scale.state_dict()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         super().load_state_dict(state)
         self.model.load_state_dict(state["model"])
         self.optimizer.load_state_dict(state["optimizer"])
+        self.obs_scale.load_state_dict(state["obs_scale"])

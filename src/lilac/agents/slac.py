@@ -118,6 +118,9 @@ class SLACConfig(SACConfig):
         if not 0 <= self.actor_history <= self.sequence_length:
             raise ValueError(f"actor_history must be between 0 (sequence_length) and sequence_length "
                              f"({self.sequence_length}), got {self.actor_history}")
+        if self.standardize_obs:
+            raise ValueError("standardize_obs is an option of SAC and LILAC, not of SLAC "
+                             "(its latent model's input units are set by standardize_observations)")
         if self.critic_latent not in CRITIC_LATENT_CHOICES:
             raise ValueError(f"critic_latent must be one of {CRITIC_LATENT_CHOICES}, got {self.critic_latent!r}")
 
