@@ -71,6 +71,21 @@ def test_kl_terms_match_closed_form_with_random_weights():
     torch.testing.assert_close(kl[:, 1:], expected_later)
 
 
+def test_fixed_decoder_spread_scores_observations_at_that_spread():
+    obs, action = _sequence()
+    learned = LatentModel(2, 1, SLACConfig(**TINY))
+    fixed = LatentModel(2, 1, SLACConfig(**TINY, decoder_std=0.05))
+    # The fixed decoder computes a mean only; the learned one a mean and a log-std.
+    assert fixed.decoder.net[-1].out_features == 2 and learned.decoder.net[-1].out_features == 4
+    z = fixed.filter(obs, action).latent
+    decoded = fixed.decoder(z)
+    torch.testing.assert_close(decoded.log_std, torch.full_like(decoded.mean, np.log(0.05)))
+    expected = Normal(decoded.mean, 0.05).log_prob(obs).sum(-1)
+    torch.testing.assert_close(decoded.log_prob(obs), expected)
+    with pytest.raises(ValueError, match="decoder_std"):
+        SLACConfig(decoder_std=-0.1)
+
+
 def test_prior_at_next_step_is_fed_the_posterior_sample():
     model = LatentModel(2, 1, SLACConfig(**TINY))
     obs, action = _sequence()

@@ -62,11 +62,15 @@ Choices where the sources leave room:
   transitions, against 5k collected), for minutes of CPU where the run takes hours.
 - No memory across episodes: history and filter restart at every episode (an Open World segment
   included), which is what separates SLAC from LILAC in the paper's comparison.
-- Three departures, off by default, for finding why SLAC slides on stationary Sawyer (the README has
+- Decoder spread. The original's decoder has a fixed spread (sqrt(0.1) on pixels of unit range);
+  ours learns it by default. On pixels, thousands of reconstructed dimensions outweigh the KL
+  whatever the spread; a state of a few dimensions does not (Sawyer: 3), and there the ELBO settles
+  on a latent that resolves the state to about a third of its spread. ``decoder_std`` fixes it.
+- Four departures, off by default, for finding why SLAC slides on stationary Sawyer (the README has
   the runs): ``model_update_every`` N updates the model on every N-th gradient step only once RL
-  runs, ``critic_latent="mean"`` gives the critics the filter run on means instead of samples, and
+  runs, ``critic_latent="mean"`` gives the critics the filter run on means instead of samples,
   ``actor_history`` H < K shortens the actor's history (H = 1: the current observation alone, as
-  SAC's actor sees it).
+  SAC's actor sees it), and ``decoder_std`` fixes the decoder's spread below the learned one.
 """
 
 from __future__ import annotations
@@ -108,6 +112,7 @@ class SLACConfig(SACConfig):
     model_update_every: int = hp(1, "gradient steps per latent-model update once RL runs (1: every step, as the original)")
     critic_latent: str = hp("sample", "what the critics read: a 'sample' of the filter (the original) or the filter run on means")
     actor_history: int = hp(0, "observations the actor sees, the newest last, with the actions between them (0: sequence_length, the original)")
+    decoder_std: float = hp(0.0, "fixed spread of the observation decoder, in the model's observation units (0: learned)")
 
     def __post_init__(self):
         for name in ("z1_dim", "z2_dim", "sequence_length", "model_batch_size", "batch_size", "model_update_every"):
@@ -118,6 +123,8 @@ class SLACConfig(SACConfig):
         if not 0 <= self.actor_history <= self.sequence_length:
             raise ValueError(f"actor_history must be between 0 (sequence_length) and sequence_length "
                              f"({self.sequence_length}), got {self.actor_history}")
+        if self.decoder_std < 0:
+            raise ValueError(f"decoder_std must be 0 (learned) or positive, got {self.decoder_std}")
         if self.standardize_obs:
             raise ValueError("standardize_obs is an option of SAC and LILAC, not of SLAC "
                              "(its latent model's input units are set by standardize_observations)")
@@ -212,14 +219,19 @@ class SequenceSampler:
 # -- the latent variable model -------------------------------------------------------------------
 
 class ConditionalGaussian(nn.Module):
-    """A diagonal Gaussian whose mean and log-std an MLP computes from its concatenated inputs."""
+    """A diagonal Gaussian whose mean and log-std an MLP computes from its concatenated inputs, or
+    whose mean alone it computes, around a fixed ``std`` when that is given."""
 
-    def __init__(self, in_dim: int, hidden: list[int], out_dim: int):
+    def __init__(self, in_dim: int, hidden: list[int], out_dim: int, std: float | None = None):
         super().__init__()
-        self.net = mlp(in_dim, hidden, 2 * out_dim, nn.LeakyReLU)
+        self.log_std = None if std is None else float(np.log(std))
+        self.net = mlp(in_dim, hidden, out_dim if std else 2 * out_dim, nn.LeakyReLU)
 
     def forward(self, *inputs: torch.Tensor) -> DiagGaussian:
-        return DiagGaussian.from_params(self.net(torch.cat(inputs, dim=-1)))
+        params = self.net(torch.cat(inputs, dim=-1))
+        if self.log_std is None:
+            return DiagGaussian.from_params(params)
+        return DiagGaussian(params, torch.full_like(params, self.log_std))
 
 
 @dataclass
@@ -255,7 +267,7 @@ class LatentModel(nn.Module):
         # p(z1_t+1 | z2_t, a_t)
         self.prior_z1 = ConditionalGaussian(z2 + action_dim, encoder, z1)
         # p(x_t | z_t) and p(r_t | z_t, a_t, z_t+1)
-        self.decoder = ConditionalGaussian(z, decoder, obs_dim)
+        self.decoder = ConditionalGaussian(z, decoder, obs_dim, config.decoder_std or None)
         self.reward = ConditionalGaussian(2 * z + action_dim, decoder, 1)
         # The units the model reads observations in (see the module docstring); identity until set.
         self.register_buffer("obs_mean", torch.zeros(obs_dim))
