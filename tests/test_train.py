@@ -5,7 +5,8 @@ import json
 import pytest
 import torch
 
-from lilac.train import CHECKPOINT_NAME, NonFiniteLossError, RunError, config_fingerprint, train
+from lilac.presets import resolve_config
+from lilac.train import CHECKPOINT_NAME, NonFiniteLossError, RunError, config_fingerprint, train, with_current_defaults
 from tests.runs import point_reach_spec, rows
 
 SMALL = {"hidden": [16, 16], "random_steps": 50, "learning_starts": 50, "batch_size": 16}
@@ -111,8 +112,17 @@ def test_run_older_than_a_hyperparameter_resumes_with_its_default(tmp_path):
     train(spec, resume=True)
     assert rows(spec.out) == whole
     spec.overrides = {**SMALL_LILAC, "encoder_pool_hidden": [8]}
-    with pytest.raises(RunError, match="different"):
+    with pytest.raises(RunError, match=r"different .*encoder_pool_hidden: \[\] -> \[8\]"):
         train(spec, resume=True)
+
+
+def test_run_older_than_a_moved_default_resumes_with_its_earlier_value():
+    # SLAC's decoder learned its spread before ``decoder_std`` existed; new runs fix it at 0.1.
+    fresh = {"env_id": "lilac/PointReach-v0", "algo": "slac", "hyperparameters": {}}
+    assert with_current_defaults(fresh)["hyperparameters"]["decoder_std"] == 0.0
+    assert resolve_config("lilac/PointReach-v0", "slac").decoder_std == 0.1
+    given = {**fresh, "hyperparameters": {"decoder_std": 0.1}}
+    assert with_current_defaults(given)["hyperparameters"]["decoder_std"] == 0.1
 
 
 def test_non_finite_loss_stops_and_keeps_checkpoint(tmp_path):

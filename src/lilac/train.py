@@ -98,13 +98,28 @@ def config_fingerprint(config: Mapping[str, Any]) -> str:
 
 
 def with_current_defaults(config: Mapping[str, Any]) -> dict[str, Any]:
-    """A stored configuration with any hyperparameter it predates filled in with its default, the
-    behaviour the run was trained with (a new hyperparameter's default keeps the old behaviour)."""
+    """A stored configuration with any hyperparameter it predates filled in with the behaviour the run
+    was trained with: the field's default, or, where the default has moved on, the value its config
+    class lists in ``PREDATED``."""
+    stored = config["hyperparameters"]
     try:
-        hyper = to_dict(resolve_config(config["env_id"], config["algo"], config["hyperparameters"]))
+        predated = getattr(algorithm(config["algo"]).config, "PREDATED", {})
+        earlier = {name: value for name, value in predated.items() if name not in stored}
+        hyper = to_dict(resolve_config(config["env_id"], config["algo"], {**earlier, **stored}))
     except (ValueError, TypeError) as error:
         raise RunError(f"the stored configuration no longer resolves: {error}") from None
     return {**config, "hyperparameters": hyper}
+
+
+def describe_differences(stored: Mapping[str, Any], given: Mapping[str, Any]) -> str:
+    """What a resume's configuration changes: 'name: stored -> given' for each differing entry."""
+    def flat(config: Mapping[str, Any]) -> dict[str, Any]:
+        identity = {k: config[k] for k in ("env_id", "env_kwargs", "algo", "seed")}
+        return {**identity, **config["hyperparameters"]}
+
+    before, after = flat(stored), flat(given)
+    names = sorted(n for n in before.keys() | after.keys() if before.get(n) != after.get(n))
+    return ", ".join(f"{n}: {before.get(n)!r} -> {after.get(n)!r}" for n in names)
 
 
 def validate_spec(spec: RunSpec) -> None:
@@ -257,8 +272,10 @@ class Trainer:
         config, hyper = build_config(spec)
         if resume:
             stored = json.loads((self.out / "config.json").read_text())
-            if config_fingerprint(with_current_defaults(stored)) != config_fingerprint(config):
-                raise RunError(f"--resume with a configuration different from {self.out}/config.json; "
+            trained = with_current_defaults(stored)
+            if config_fingerprint(trained) != config_fingerprint(config):
+                raise RunError(f"--resume with a configuration different from {self.out}/config.json "
+                               f"({describe_differences(trained, config)}); "
                                f"pass the same environment, algorithm, seed and hyperparameters")
             config["total_steps"] = spec.total_steps
             # The run keeps its own config.json and fingerprint, so that its checkpoints stay its own.

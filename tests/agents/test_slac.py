@@ -73,7 +73,7 @@ def test_kl_terms_match_closed_form_with_random_weights():
 
 def test_fixed_decoder_spread_scores_observations_at_that_spread():
     obs, action = _sequence()
-    learned = LatentModel(2, 1, SLACConfig(**TINY))
+    learned = LatentModel(2, 1, SLACConfig(**TINY, decoder_std=0.0))
     fixed = LatentModel(2, 1, SLACConfig(**TINY, decoder_std=0.05))
     # The fixed decoder computes a mean only; the learned one a mean and a log-std.
     assert fixed.decoder.net[-1].out_features == 2 and learned.decoder.net[-1].out_features == 4

@@ -62,22 +62,25 @@ Choices where the sources leave room:
   transitions, against 5k collected), for minutes of CPU where the run takes hours.
 - No memory across episodes: history and filter restart at every episode (an Open World segment
   included), which is what separates SLAC from LILAC in the paper's comparison.
-- Decoder spread. The original's decoder has a fixed spread (sqrt(0.1) on pixels of unit range);
-  ours learns it by default. On pixels, thousands of reconstructed dimensions outweigh the KL
-  whatever the spread; a state of a few dimensions does not (Sawyer: 3), and there the ELBO settles
-  on a latent that resolves the state to about a third of its spread. ``decoder_std`` fixes it.
-- Four departures, off by default, for finding why SLAC slides on stationary Sawyer (the README has
+- Decoder spread. The original's decoder has a fixed spread (sqrt(0.1) on pixels of unit range),
+  and so has ours by default: ``decoder_std`` = 0.1 of each observation's spread. On pixels,
+  thousands of reconstructed dimensions outweigh the KL whatever the spread; a state of a few
+  dimensions does not (Sawyer: 3), and with a learned spread (``decoder_std`` = 0, this module's
+  default before the field existed) the ELBO settled on a latent that resolved the state to about a
+  third of its spread, and SLAC slid on stationary Sawyer as its policy sharpened (the README has
+  the runs of both).
+- Three departures, off by default, for finding why SLAC slid on stationary Sawyer (the README has
   the runs): ``model_update_every`` N updates the model on every N-th gradient step only once RL
-  runs, ``critic_latent="mean"`` gives the critics the filter run on means instead of samples,
+  runs, ``critic_latent="mean"`` gives the critics the filter run on means instead of samples, and
   ``actor_history`` H < K shortens the actor's history (H = 1: the current observation alone, as
-  SAC's actor sees it), and ``decoder_std`` fixes the decoder's spread below the learned one.
+  SAC's actor sees it).
 """
 
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -112,7 +115,11 @@ class SLACConfig(SACConfig):
     model_update_every: int = hp(1, "gradient steps per latent-model update once RL runs (1: every step, as the original)")
     critic_latent: str = hp("sample", "what the critics read: a 'sample' of the filter (the original) or the filter run on means")
     actor_history: int = hp(0, "observations the actor sees, the newest last, with the actions between them (0: sequence_length, the original)")
-    decoder_std: float = hp(0.0, "fixed spread of the observation decoder, in the model's observation units (0: learned)")
+    decoder_std: float = hp(0.1, "fixed spread of the observation decoder, in the model's observation units (0: learned)")
+
+    #: Fields whose default differs from what a run made before the field existed did: such a run
+    #: resumes with this value (see ``lilac.train.with_current_defaults``).
+    PREDATED: ClassVar[dict[str, Any]] = {"decoder_std": 0.0}
 
     def __post_init__(self):
         for name in ("z1_dim", "z2_dim", "sequence_length", "model_batch_size", "batch_size", "model_update_every"):
