@@ -44,7 +44,7 @@ import numpy as np
 import torch
 
 from lilac.agents.lilac import EpisodeEncoder, LILACAgent, transition_rows
-from lilac.train import RunSpec, Trainer, atomic_write_bytes
+from lilac.train import RunSpec, Trainer, atomic_write_bytes, with_current_defaults
 
 
 def load_run(folder: Path, scratch: Path) -> Trainer:
@@ -54,8 +54,9 @@ def load_run(folder: Path, scratch: Path) -> Trainer:
     config = json.loads((copy / "config.json").read_text())
     if config["algo"] != "lilac":
         raise SystemExit(f"{folder} is a {config['algo']!r} run; this diagnosis reads LILAC runs")
+    hyper = with_current_defaults(config)["hyperparameters"]
     spec = RunSpec(env_id=config["env_id"], algo="lilac", seed=config["seed"], total_steps=config["total_steps"],
-                   out=copy, env_kwargs=config["env_kwargs"], overrides=config["hyperparameters"],
+                   out=copy, env_kwargs=config["env_kwargs"], overrides=hyper,
                    progress=False, tensorboard=False)
     return Trainer(spec, resume=True)
 

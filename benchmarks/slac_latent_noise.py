@@ -25,7 +25,7 @@ import torch
 
 import lilac  # noqa: F401  (registers the environments)
 from lilac.presets import algorithm, resolve_config
-from lilac.train import CHECKPOINT_NAME, atomic_write_bytes
+from lilac.train import CHECKPOINT_NAME, atomic_write_bytes, with_current_defaults
 
 
 def load_agent(run: Path):
@@ -33,7 +33,8 @@ def load_agent(run: Path):
     if config["algo"] != "slac":
         raise SystemExit(f"{run} is a {config['algo']} run; this measures SLAC runs")
     env = gym.make(config["env_id"], **config["env_kwargs"])
-    hyper = resolve_config(config["env_id"], "slac", config["hyperparameters"])
+    # A run's own hyperparameters, read as today's code names them and with the values of any it predates.
+    hyper = resolve_config(config["env_id"], "slac", with_current_defaults(config)["hyperparameters"])
     agent = algorithm("slac").agent(env.observation_space, env.action_space, hyper, config["seed"])
     state = torch.load(run / CHECKPOINT_NAME, map_location="cpu", weights_only=False)
     agent.load_state_dict(state["agent"])

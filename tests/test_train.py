@@ -125,6 +125,12 @@ def test_run_older_than_a_moved_default_resumes_with_its_earlier_value():
     assert with_current_defaults(given)["hyperparameters"]["decoder_std"] == 0.1
 
 
+def test_run_written_under_an_earlier_name_reads_in_todays():
+    older = {"env_id": "lilac/PointReach-v0", "algo": "lilac", "hyperparameters": {"standardize_rl_obs": True}}
+    hyper = with_current_defaults(older)["hyperparameters"]
+    assert hyper["standardize_obs"] is True and "standardize_rl_obs" not in hyper
+
+
 def test_non_finite_loss_stops_and_keeps_checkpoint(tmp_path):
     spec = small_spec(tmp_path, "sac", total_steps=200, overrides={**SMALL, "lr_critic": 1e30, "lr_actor": 1e30},
                       checkpoint_interval_s=0.0)

@@ -98,13 +98,15 @@ def config_fingerprint(config: Mapping[str, Any]) -> str:
 
 
 def with_current_defaults(config: Mapping[str, Any]) -> dict[str, Any]:
-    """A stored configuration with any hyperparameter it predates filled in with the behaviour the run
-    was trained with: the field's default, or, where the default has moved on, the value its config
-    class lists in ``PREDATED``."""
-    stored = config["hyperparameters"]
+    """A stored configuration in today's names (its config class's ``RENAMED``), with any hyperparameter
+    it predates filled in with the behaviour the run was trained with: the field's default, or, where
+    the default has moved on, the value its config class lists in ``PREDATED``."""
     try:
-        predated = getattr(algorithm(config["algo"]).config, "PREDATED", {})
-        earlier = {name: value for name, value in predated.items() if name not in stored}
+        config_class = algorithm(config["algo"]).config
+        renamed = getattr(config_class, "RENAMED", {})
+        stored = {renamed.get(name, name): value for name, value in config["hyperparameters"].items()}
+        earlier = {name: value for name, value in getattr(config_class, "PREDATED", {}).items()
+                   if name not in stored}
         hyper = to_dict(resolve_config(config["env_id"], config["algo"], {**earlier, **stored}))
     except (ValueError, TypeError) as error:
         raise RunError(f"the stored configuration no longer resolves: {error}") from None

@@ -66,7 +66,7 @@ Parts and the choices where the paper is silent:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -108,6 +108,9 @@ class LILACConfig(SACConfig):
     train_latent: str = hp("sample", "latent J_Q and J_pi train with: a 'sample' of q(z|tau) (Algorithm 1), its 'mean', or the 'prior' mean the policy acted with")
     filter_within_episode: bool = hp(False, "fuse the prior with the partial episode's posterior while acting")
     filter_every: int = hp(10, "steps between within-episode latent updates")
+
+    #: Earlier names of fields, which runs written under them are read with (``lilac.train``).
+    RENAMED: ClassVar[dict[str, str]] = {"standardize_rl_obs": "standardize_obs"}
 
     def __post_init__(self):
         for name, choices in (("act_latent", ACT_LATENT_CHOICES), ("train_latent", TRAIN_LATENT_CHOICES)):
