@@ -45,7 +45,7 @@ class SACConfig:
     updates_per_step: float = hp(1.0, "gradient steps per environment step, run at each episode's end")
     init_alpha: float = hp(0.1, "initial temperature (see README: 1.0 swamps rewards of a tenth per step)")
     target_entropy_scale: float = hp(1.0, "target entropy = -scale * action dimension")
-    standardize_obs: bool = hp(False, "actor and critic read observations in units of the running mean and spread of those lived so far")
+    standardize_obs: bool = hp(False, "actor and critic read observations in units of the running mean and spread of those lived so far (not SLAC)")
 
 
 def as_tensor(x: np.ndarray) -> torch.Tensor:
