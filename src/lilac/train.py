@@ -92,8 +92,12 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     os.replace(tmp, path)
 
 
+#: What makes two runs the same run, besides their hyperparameters.
+RUN_IDENTITY = ("env_id", "env_kwargs", "algo", "seed")
+
+
 def config_fingerprint(config: Mapping[str, Any]) -> str:
-    identity = {k: config[k] for k in ("env_id", "env_kwargs", "algo", "seed", "hyperparameters")}
+    identity = {k: config[k] for k in (*RUN_IDENTITY, "hyperparameters")}
     return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()
 
 
@@ -116,8 +120,7 @@ def with_current_defaults(config: Mapping[str, Any]) -> dict[str, Any]:
 def describe_differences(stored: Mapping[str, Any], given: Mapping[str, Any]) -> str:
     """What a resume's configuration changes: 'name: stored -> given' for each differing entry."""
     def flat(config: Mapping[str, Any]) -> dict[str, Any]:
-        identity = {k: config[k] for k in ("env_id", "env_kwargs", "algo", "seed")}
-        return {**identity, **config["hyperparameters"]}
+        return {**{k: config[k] for k in RUN_IDENTITY}, **config["hyperparameters"]}
 
     before, after = flat(stored), flat(given)
     names = sorted(n for n in before.keys() | after.keys() if before.get(n) != after.get(n))
