@@ -234,8 +234,8 @@ def test_actor_and_critic_read_raw_or_standardised_observations(standardize):
     agent.sac.actor.register_forward_hook(lambda module, args, out: seen.append(args[0][0, :3].clone()))
     obs = np.full(3, 5.01, np.float32)
     agent.act(obs)
-    expected = (torch.as_tensor(obs) - agent.scales.transitions.mean[:3]) / agent.scales.transitions.std[:3] if standardize \
-        else torch.as_tensor(obs)
+    stats = agent.scales.transitions
+    expected = (torch.as_tensor(obs) - stats.mean[:3]) / stats.std[:3] if standardize else torch.as_tensor(obs)
     torch.testing.assert_close(seen[0], expected)
     losses = agent.sac.losses
     critic_inputs = []
