@@ -3,7 +3,10 @@
 Same networks (2x256), batch (256) and environment (HalfCheetah-v5, random-action replay) for the
 SAC comparison, in one process, rounds alternating between the two; LILAC on
 lilac/HalfCheetahVel-v0 with its Appendix B preset (latent 40, 1x512 inference and decoder
-networks). Torch threads are fixed (default 2, the machine's cores).
+networks), timed both in the preset's first 10,000 gradient steps (beta1 = beta2 = 0: no RL or KL
+gradient into the encoder) and past its switches. Our SAC and LILAC are also timed with
+``--matmul-precision medium`` (bfloat16-rounded product inputs; Stable-Baselines3 stays float32).
+Torch threads are fixed (default 2, the machine's cores).
 
     python benchmarks/throughput.py --updates 300 --rounds 3 --threads 2 --out results/throughput.json
 """
@@ -25,6 +28,10 @@ import torch
 import lilac  # noqa: F401
 from lilac.presets import algorithm, resolve_config
 from lilac.train import atomic_write_bytes
+
+
+#: A gradient step past the HalfCheetahVel preset's beta switches (beta1 at 50,000, beta2 from 10,000).
+LATE_GRADIENT_STEP = 60_000
 
 
 def fill_with_random_episodes(agent, env, episodes: int, seed: int) -> None:
@@ -67,6 +74,16 @@ def stable_baselines(env_id: str, hidden: list[int], batch: int, fill: int):
     return model
 
 
+def at_medium_precision(fn):
+    def run(count: int) -> None:
+        torch.set_float32_matmul_precision("medium")
+        try:
+            fn(count)
+        finally:
+            torch.set_float32_matmul_precision("highest")
+    return run
+
+
 def rate(fn, count: int) -> float:
     start = time.perf_counter()
     fn(count)
@@ -102,9 +119,19 @@ def main() -> None:
     sac, sac_env = ours("HalfCheetah-v5", "sac", {"hidden": hidden, "batch_size": batch}, 20)
     sb3 = stable_baselines("HalfCheetah-v5", hidden, batch, 1000)
     lilac_agent, lilac_env = ours("lilac/HalfCheetahVel-v0", "lilac", {}, 40)
+    # The preset's beta1 and beta2 are 0 for the first 50,000 and 10,000 gradient steps, when J_Q and
+    # J_KL send no gradient into the encoder; a second agent is timed past both switches.
+    lilac_late, _ = ours("lilac/HalfCheetahVel-v0", "lilac", {}, 40)
+    lilac_late.gradient_steps = LATE_GRADIENT_STEP
+    # --matmul-precision medium: the same updates with bfloat16-rounded inputs to every product.
+    sac_medium, _ = ours("HalfCheetah-v5", "sac", {"hidden": hidden, "batch_size": batch}, 20)
+    lilac_medium, _ = ours("lilac/HalfCheetahVel-v0", "lilac", {}, 40)
     runs = {"ours_sac": lambda n: [sac.update() for _ in range(n)],
             "sb3_sac": lambda n: sb3.train(gradient_steps=n, batch_size=batch),
-            "ours_lilac": lambda n: [lilac_agent.update() for _ in range(n)]}
+            "ours_lilac": lambda n: [lilac_agent.update() for _ in range(n)],
+            "ours_lilac_late": lambda n: [lilac_late.update() for _ in range(n)],
+            "ours_sac_medium": at_medium_precision(lambda n: [sac_medium.update() for _ in range(n)]),
+            "ours_lilac_medium": at_medium_precision(lambda n: [lilac_medium.update() for _ in range(n)])}
     for fn in runs.values():  # warm-up: allocator, first-call dispatch
         fn(20)
     rates = {name: [] for name in runs}
@@ -121,7 +148,12 @@ def main() -> None:
                     "torch_threads": args.threads},
         "updates_per_s": medians, "updates_per_s_rounds": rates,
         "ratios": {"ours_sac_over_sb3_sac": round(medians["ours_sac"] / medians["sb3_sac"], 2),
-                   "lilac_update_cost_over_ours_sac": round(medians["ours_sac"] / medians["ours_lilac"], 2)},
+                   "lilac_update_cost_over_ours_sac": round(medians["ours_sac"] / medians["ours_lilac"], 2),
+                   "lilac_late_update_cost_over_ours_sac": round(medians["ours_sac"] / medians["ours_lilac_late"], 2),
+                   "ours_sac_medium_over_sb3_sac": round(medians["ours_sac_medium"] / medians["sb3_sac"], 2),
+                   "lilac_medium_update_cost_over_ours_sac_medium":
+                       round(medians["ours_sac_medium"] / medians["ours_lilac_medium"], 2)},
+        "lilac_late_gradient_step": LATE_GRADIENT_STEP,
         "acting_steps_per_s": acting}
     print(json.dumps(report, indent=2))
     args.out.parent.mkdir(parents=True, exist_ok=True)

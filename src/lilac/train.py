@@ -290,6 +290,7 @@ class Trainer:
             self.fingerprint = config_fingerprint(config)
         self.config = config
         torch.set_num_threads(spec.threads)
+        self.matmul_precision = hyper.matmul_precision
         random.seed(spec.seed)
         np.random.seed(spec.seed)
         torch.manual_seed(spec.seed)
@@ -370,6 +371,9 @@ class Trainer:
                    disable=not self.spec.progress, unit="step", dynamic_ncols=True)
         last_checkpoint = time.monotonic()
         episodes_this_call = 0
+        # Process-wide in torch, so set for the run's duration only.
+        caller_precision = torch.get_float32_matmul_precision()
+        torch.set_float32_matmul_precision(self.matmul_precision)
         try:
             while self.env_steps < self.spec.total_steps:
                 started = time.perf_counter()
@@ -391,6 +395,7 @@ class Trainer:
                 if stop:
                     break
         finally:
+            torch.set_float32_matmul_precision(caller_precision)
             bar.close()
             self.scalars.close()
             self.env.close()

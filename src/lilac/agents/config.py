@@ -17,6 +17,18 @@ def hp(default: Any, help: str) -> Any:  # noqa: A002  (the field's help text)
     return dataclasses.field(default=default, metadata={"help": help})
 
 
+#: ``torch.set_float32_matmul_precision`` values a run may ask for: float32 products, or products of
+#: bfloat16-rounded inputs accumulated in float32 (AMX or AVX512-BF16 on CPUs that have them).
+MATMUL_PRECISIONS = ("highest", "medium")
+MATMUL_PRECISION_HELP = ("float32 matrix products: 'highest' (exact float32) or 'medium' (bfloat16-rounded inputs, "
+                         "faster on CPUs with AMX; README, Update throughput)")
+
+
+def check_matmul_precision(value: str) -> None:
+    if value not in MATMUL_PRECISIONS:
+        raise ValueError(f"matmul_precision must be one of {MATMUL_PRECISIONS}, got {value!r}")
+
+
 def field_help(config_cls: type) -> dict[str, str]:
     return {f.name: f.metadata.get("help", "") for f in dataclasses.fields(config_cls)}
 

@@ -113,6 +113,7 @@ class LILACConfig(SACConfig):
     RENAMED: ClassVar[dict[str, str]] = {"standardize_rl_obs": "standardize_obs"}
 
     def __post_init__(self):
+        super().__post_init__()
         for name, choices in (("act_latent", ACT_LATENT_CHOICES), ("train_latent", TRAIN_LATENT_CHOICES)):
             if getattr(self, name) not in choices:
                 raise ValueError(f"{name} must be one of {choices}, got {getattr(self, name)!r}")

@@ -105,5 +105,8 @@ def scale_gradient(x: torch.Tensor, scale: float) -> torch.Tensor:
     """The identity in the forward pass; multiplies the gradient flowing back through it by ``scale``."""
     if scale == 1.0:
         return x
+    if scale == 0.0:
+        # The same gradient (none) without the backward pass through whatever produced x.
+        return x.detach()
     detached = x.detach()
     return detached + scale * (x - detached)

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from lilac.agents.config import hp
+from lilac.agents.config import MATMUL_PRECISION_HELP, check_matmul_precision, hp
 from lilac.agents.networks import mlp
 from lilac.agents.normalization import NORM_EPS, RunningMeanStd
 from lilac.agents.sac import MetricAccumulator, as_tensor
@@ -63,6 +63,10 @@ class PPOConfig:
     clip_obs: float = hp(10.0, "clip normalised observations to [-clip_obs, clip_obs]")
     normalize_reward: bool = hp(True, "divide rewards by the running std of the discounted return")
     clip_reward: float = hp(10.0, "clip normalised rewards to [-clip_reward, clip_reward]")
+    matmul_precision: str = hp("highest", MATMUL_PRECISION_HELP)
+
+    def __post_init__(self):
+        check_matmul_precision(self.matmul_precision)
 
 
 # -- normalisation ------------------------------------------------------------------------------

@@ -22,7 +22,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from lilac.agents.config import hp
+from lilac.agents.config import MATMUL_PRECISION_HELP, check_matmul_precision, hp
 from lilac.agents.networks import TanhGaussianActor, TwinQ, polyak_update
 from lilac.agents.normalization import RunningStandardizer
 from lilac.agents.replay import EpisodeReplay
@@ -46,6 +46,10 @@ class SACConfig:
     init_alpha: float = hp(0.1, "initial temperature (see README: 1.0 swamps rewards of a tenth per step)")
     target_entropy_scale: float = hp(1.0, "target entropy = -scale * action dimension")
     standardize_obs: bool = hp(False, "actor and critic read observations in units of the running mean and spread of those lived so far (not SLAC)")
+    matmul_precision: str = hp("highest", MATMUL_PRECISION_HELP)
+
+    def __post_init__(self):
+        check_matmul_precision(self.matmul_precision)
 
 
 def as_tensor(x: np.ndarray) -> torch.Tensor:

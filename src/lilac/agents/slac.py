@@ -122,6 +122,7 @@ class SLACConfig(SACConfig):
     PREDATED: ClassVar[dict[str, Any]] = {"decoder_std": 0.0}
 
     def __post_init__(self):
+        super().__post_init__()
         for name in ("z1_dim", "z2_dim", "sequence_length", "model_batch_size", "batch_size", "model_update_every"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
