@@ -66,3 +66,35 @@ def test_ring_wraps_and_state_round_trips():
                                restored.sample_transitions(32, generator_b)["reward"])
     # Uniform transitions come only from stored episodes.
     assert set(replay.sample_transitions(500, generator_a)["reward"].tolist()) == {6.0, 7.0, 8.0}
+
+
+def numbered_episode(number, length):
+    """Transition t of episode n carries 100 n + t in every field, to tell transitions apart."""
+    values = 100.0 * number + np.arange(length, dtype=np.float32)
+    return {"obs": np.stack([values, values], 1), "action": values[:, None], "reward": values,
+            "next_obs": np.stack([values, values], 1) + 0.5, "terminated": np.zeros(length)}
+
+
+def test_steps_drawn_from_each_episode_are_its_own_whole_transitions():
+    # A ring of 12 slots holding episodes of 5 and 7: the newest episodes wrap around its end.
+    replay = EpisodeReplay(12, 2, 1)
+    for number, length in [(1, 5), (2, 5), (3, 7), (4, 5)]:
+        replay.add_episode(number, numbered_episode(number, length))
+    assert replay.episode_numbers([0, 1]) == [3, 4]
+    generator = torch.Generator().manual_seed(0)
+    batch = replay.gather_episodes([0, 1] * 20, steps=4, generator=generator)
+    assert batch.obs.shape == (40, 4, 2) and batch.mask.eq(1).all()
+    assert batch.lengths.tolist() == [7.0, 5.0] * 20
+    for row, (number, length) in enumerate([(3, 7), (4, 5)] * 20):
+        step = batch.reward[row] - 100.0 * number
+        assert ((step >= 0) & (step < length)).all()
+        for field in (batch.obs[row, :, 0], batch.obs[row, :, 1], batch.action[row, :, 0]):
+            torch.testing.assert_close(field, batch.reward[row])
+        torch.testing.assert_close(batch.next_obs[row, :, 0], batch.reward[row] + 0.5)
+    # Every transition of each episode turns up.
+    assert set((batch.reward[0::2] - 300).flatten().tolist()) == set(range(7))
+    assert set((batch.reward[1::2] - 400).flatten().tolist()) == set(range(5))
+    # Episodes no longer than ``steps`` come whole, padded.
+    whole = replay.gather_episodes([0, 1], steps=7, generator=generator)
+    assert whole.mask.tolist() == [[1] * 7, [1] * 5 + [0] * 2]
+    assert whole.reward[1].tolist() == [400, 401, 402, 403, 404, 404, 404]

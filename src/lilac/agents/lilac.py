@@ -77,7 +77,7 @@ from lilac.agents.config import hp
 from lilac.agents.distributions import DiagGaussian, WeightSchedule, kl_divergence, product
 from lilac.agents.networks import mlp, scale_gradient
 from lilac.agents.normalization import RunningStandardizer
-from lilac.agents.replay import EpisodeBatch, EpisodeReplay, subsample_steps
+from lilac.agents.replay import EpisodeBatch, EpisodeReplay
 from lilac.agents.sac import MetricAccumulator, OffPolicyAgent, SACConfig, SoftActorCritic, as_tensor, make_adam
 
 ACT_LATENT_CHOICES = ("mean", "sample")
@@ -334,8 +334,8 @@ class LILACAgent(OffPolicyAgent):
         beta1, beta2 = self.beta1(self.gradient_steps), self.beta2(self.gradient_steps)
         burn_in = config.prior_burn_in
         batch, span = self.replay.sample_windows(config.episode_windows, burn_in + config.window_length,
-                                                 self.generator)
-        batch, transitions, targets, posterior, z = self.encode(batch)      # z: (windows * span, latent)
+                                                 self.generator, config.context_steps)
+        transitions, targets, posterior, z = self.encode(batch)      # z: (windows * span, latent)
 
         # J_KL over each window: the prior starts from the LSTM state stored with the window's second
         # episode when the agent acted in it, is fed each previous episode's posterior sample, and is
@@ -359,8 +359,8 @@ class LILACAgent(OffPolicyAgent):
         # windows' 20 episodes are a narrow slice of the replay for a critic to learn from.
         if config.rl_episodes:
             positions = torch.randint(self.replay.num_episodes, (config.rl_episodes,), generator=self.generator)
-            rl_batch, rl_transitions, rl_targets, rl_posterior, rl_z = self.encode(
-                self.replay.gather_episodes(positions.tolist()))
+            rl_batch = self.replay.gather_episodes(positions.tolist(), config.context_steps, self.generator)
+            rl_transitions, rl_targets, rl_posterior, rl_z = self.encode(rl_batch)
             rl_latents = rl_z if config.train_latent == "sample" else rl_posterior.mean
             eligible = torch.ones(config.rl_episodes)
         else:
@@ -391,14 +391,12 @@ class LILACAgent(OffPolicyAgent):
                       beta1=torch.tensor(beta1), beta2=torch.tensor(beta2))
         return losses
 
-    def encode(self, episodes: EpisodeBatch
-               ) -> tuple[EpisodeBatch, torch.Tensor, torch.Tensor, DiagGaussian, torch.Tensor]:
-        """Draw each episode's context steps and encode them: (context batch, its transition rows, its
-        decoder targets, q(z | tau) per episode, a sample of it)."""
-        batch = subsample_steps(episodes, self.config.context_steps, self.generator)
+    def encode(self, batch: EpisodeBatch) -> tuple[torch.Tensor, torch.Tensor, DiagGaussian, torch.Tensor]:
+        """Encode each episode's context steps: (their transition rows, their decoder targets,
+        q(z | tau) per episode, a sample of it)."""
         transitions, targets = transition_rows(batch.obs, batch.action, batch.reward, batch.next_obs)
         posterior = self.encoder(self.scales.transition(transitions), batch.mask)
-        return batch, transitions, targets, posterior, posterior.rsample()
+        return transitions, targets, posterior, posterior.rsample()
 
     def rl_latents(self, posterior: DiagGaussian, z: torch.Tensor, start: tuple[torch.Tensor, torch.Tensor],
                    windows: int, span: int) -> tuple[torch.Tensor, torch.Tensor]:

@@ -31,23 +31,6 @@ class EpisodeBatch:
     extras: dict[str, torch.Tensor]
 
 
-def subsample_steps(batch: EpisodeBatch, steps: int, generator: torch.Generator) -> EpisodeBatch:
-    """Draw ``steps`` transitions (with replacement) from each episode's valid ones.
-
-    With a permutation-invariant episode encoder this is an unbiased sample of each episode's
-    context, at a cost that no longer depends on the episode length. Batches no longer than
-    ``steps`` are returned as they are.
-    """
-    if batch.mask.shape[1] <= steps:
-        return batch
-    lengths = batch.mask.sum(1, keepdim=True)
-    picks = (torch.rand(lengths.shape[0], steps, generator=generator) * lengths).long()
-    rows = torch.arange(lengths.shape[0]).unsqueeze(1)
-    fields = {name: getattr(batch, name)[rows, picks] for name in FIELDS}
-    return EpisodeBatch(mask=torch.ones(lengths.shape[0], steps), lengths=batch.lengths, extras=batch.extras,
-                        **fields)
-
-
 class EpisodeReplay:
     """A FIFO of whole episodes with a capacity counted in transitions."""
 
@@ -111,36 +94,50 @@ class EpisodeReplay:
         slots = (first_slot + torch.randint(self.size, (batch_size,), generator=generator)) % self.capacity
         return {name: self.data[name][slots] for name in FIELDS}
 
-    def sample_windows(self, windows: int, length: int, generator: torch.Generator) -> tuple[EpisodeBatch, int]:
+    def sample_windows(self, windows: int, length: int, generator: torch.Generator,
+                       steps: int | None = None) -> tuple[EpisodeBatch, int]:
         """``windows`` runs of ``length + 1`` consecutive stored episodes.
 
-        Returns the episodes ordered (window, position) as a padded batch of ``windows * (length + 1)``
-        and the number of episodes per window: position 0 is the episode before each window, whose
-        posterior feeds the prior of the window's first episode.
+        Returns the episodes ordered (window, position) as a batch of ``windows * (length + 1)`` (with
+        ``steps``, that many transitions of each: ``gather_episodes``) and the number of episodes per
+        window: position 0 is the episode before each window, whose posterior feeds the prior of the
+        window's first episode.
         """
         span = length + 1
         if self.num_episodes < span:
             raise ValueError(f"need {span} stored episodes for a window, have {self.num_episodes}")
         starts = torch.randint(self.num_episodes - span + 1, (windows,), generator=generator)
         positions = (starts.unsqueeze(1) + torch.arange(span)).reshape(-1)
-        return self.gather_episodes(positions.tolist()), span
+        return self.gather_episodes(positions.tolist(), steps, generator), span
 
-    def gather_episodes(self, positions: list[int]) -> EpisodeBatch:
-        """Episodes at the given positions in the FIFO (0 = oldest), padded to the longest."""
+    def gather_episodes(self, positions: list[int], steps: int | None = None,
+                        generator: torch.Generator | None = None) -> EpisodeBatch:
+        """Episodes at the given positions in the FIFO (0 = oldest), padded to the longest.
+
+        With ``steps``, and episodes longer than that, each episode is instead ``steps`` of its
+        transitions drawn uniformly with replacement: with a permutation-invariant episode encoder, an
+        unbiased sample of its context at a cost that does not depend on the episode length. Only the
+        drawn transitions are read.
+        """
         chosen = [self.episodes[p] for p in positions]
         lengths = torch.tensor([c[2] for c in chosen])
+        starts = torch.tensor([c[1] for c in chosen]).unsqueeze(1)
         longest = int(lengths.max())
-        offsets = torch.arange(longest)
-        mask = offsets.unsqueeze(0) < lengths.unsqueeze(1)
-        starts = torch.tensor([c[1] for c in chosen])
-        # Padding repeats the episode's last transition; the mask removes it from every loss.
-        slots = (starts.unsqueeze(1) + torch.minimum(offsets.unsqueeze(0), lengths.unsqueeze(1) - 1)) % self.capacity
+        if steps is not None and longest > steps:
+            offsets = (torch.rand(len(chosen), steps, generator=generator) * lengths.unsqueeze(1)).long()
+            mask = torch.ones(len(chosen), steps)
+        else:
+            # Padding repeats the episode's last transition; the mask removes it from every loss.
+            offsets = torch.arange(longest).unsqueeze(0)
+            mask = (offsets < lengths.unsqueeze(1)).float()
+            offsets = torch.minimum(offsets, lengths.unsqueeze(1) - 1)
+        slots = (starts + offsets) % self.capacity
         fields = {name: self.data[name][slots] for name in FIELDS}
         extras = {}
         if self.extras_dim:
             rows = [self.episode_extras[p] for p in positions]
             extras = {k: torch.stack([r[k] for r in rows]) for k in self.extras_dim}
-        return EpisodeBatch(mask=mask.float(), lengths=lengths.float(), extras=extras, **fields)
+        return EpisodeBatch(mask=mask, lengths=lengths.float(), extras=extras, **fields)
 
     def episode_numbers(self, positions: list[int]) -> list[int]:
         return [self.episodes[p][0] for p in positions]
