@@ -27,7 +27,7 @@ import torch
 
 import lilac  # noqa: F401
 from lilac.presets import algorithm, resolve_config
-from lilac.train import atomic_write_bytes
+from lilac.train import atomic_write_bytes, matmul_precision
 
 
 #: A gradient step past the HalfCheetahVel preset's beta switches (beta1 at 50,000, beta2 from 10,000).
@@ -76,11 +76,8 @@ def stable_baselines(env_id: str, hidden: list[int], batch: int, fill: int):
 
 def at_medium_precision(fn):
     def run(count: int) -> None:
-        torch.set_float32_matmul_precision("medium")
-        try:
+        with matmul_precision("medium"):
             fn(count)
-        finally:
-            torch.set_float32_matmul_precision("highest")
     return run
 
 

@@ -5,8 +5,10 @@ LILAC with its lilac/HalfCheetahVel-v0 preset, timed past the preset's beta swit
 thread. Each top-level operator's CPU time goes to the outermost network whose forward pass ran it
 (actor, critics, encoder, decoder, prior), to the backward pass, to the optimizer (zero_grad and the
 Adam step), or to the rest of the update (replay sampling, losses, the target network's averaging).
-Profiling adds its own overhead per operator, so the parts are shares of a slowed update: compare
-them with one another, and take updates per second from ``throughput.py``.
+The parts count time inside operators; the time between them (Python, and the profiler's own
+bookkeeping) is reported as one remainder. All of it is wall time: run it on a quiet machine. Profiling slows every operator, so the parts are shares
+of a slowed update: compare them with one another, and take updates per second from
+``throughput.py``.
 
     python benchmarks/update_profile.py --updates 50 --out results/update_profile.json
 """
@@ -17,6 +19,7 @@ import argparse
 import collections
 import json
 import platform
+import time
 from pathlib import Path
 
 import torch
@@ -49,7 +52,8 @@ def part_of(event) -> tuple[str, str]:
         elif "lilac/agents/" in name:
             module, function = name.split("lilac/agents/", 1)[1].split(".py", 1)[0], name.rsplit(": ", 1)[-1]
             part = FUNCTIONS.get(function, part)
-            where = where or f"{module}.{function}"
+            if not function.startswith("<"):  # comprehensions: named by the function they run in
+                where = where or f"{module}.{function}"
         parent = parent.cpu_parent
     return part, where
 
@@ -59,8 +63,10 @@ def profile_updates(agent, updates: int) -> dict[str, object]:
     for _ in range(20):  # first calls: allocator, dispatch caches
         agent.update()
     with profile(activities=[ProfilerActivity.CPU], with_stack=True, with_modules=True) as prof:
+        started = time.perf_counter()
         for _ in range(updates):
             agent.update()
+        profiled_s = time.perf_counter() - started
     totals: dict[str, float] = collections.Counter()
     rest: dict[str, float] = collections.Counter()
     operators = 0
@@ -76,8 +82,11 @@ def profile_updates(agent, updates: int) -> dict[str, object]:
 
     def per_update(counter, top=None):
         return {k: round(v / updates, 1) for k, v in counter.most_common(top)}
+    in_operators = sum(totals.values()) / updates
     return {"us_per_update": per_update(totals), "rest_by_function": per_update(rest, 8),
-            "total_us_per_update": round(sum(totals.values()) / updates, 1),
+            "in_operators_us_per_update": round(in_operators, 1),
+            # Python between operators, and the profiler's own bookkeeping.
+            "outside_operators_us_per_update": round(profiled_s * 1e6 / updates - in_operators, 1),
             "top_level_operators_per_update": round(operators / updates, 1)}
 
 

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import torch
 
-from lilac.train import atomic_write_bytes
+from lilac.train import atomic_write_bytes, matmul_precision
 
 from throughput import ours
 
@@ -50,16 +50,6 @@ def make_update(agent, loss_fn):
         agent.optimizer.step()
         agent.model.update_targets()
     return update
-
-
-@contextlib.contextmanager
-def matmul_precision(precision: str):
-    previous = torch.get_float32_matmul_precision()
-    torch.set_float32_matmul_precision(precision)
-    try:
-        yield
-    finally:
-        torch.set_float32_matmul_precision(previous)
 
 
 def variant(name: str):

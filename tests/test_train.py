@@ -140,20 +140,28 @@ def test_non_finite_loss_stops_and_keeps_checkpoint(tmp_path):
 
 
 def test_matmul_precision_holds_for_the_run_only(tmp_path, monkeypatch):
-    seen = []
-    original = torch.optim.Adam.step
+    from lilac.agents.networks import TanhGaussianActor
 
-    def step(self, *args, **kwargs):
+    seen = []
+    original = TanhGaussianActor.forward
+
+    def forward(self, *args, **kwargs):
         seen.append(torch.get_float32_matmul_precision())
         return original(self, *args, **kwargs)
 
-    monkeypatch.setattr(torch.optim.Adam, "step", step)
-    folder = train(small_spec(tmp_path, "sac", overrides={**SMALL, "matmul_precision": "medium"}))
-    assert seen and set(seen) == {"medium"}
+    # The actor runs when acting and in every update.
+    monkeypatch.setattr(TanhGaussianActor, "forward", forward)
+    torch.set_float32_matmul_precision("high")
+    try:
+        folder = train(small_spec(tmp_path, "sac", overrides={**SMALL, "matmul_precision": "medium"}))
+        assert len(seen) > 300 and set(seen) == {"medium"}
+        assert torch.get_float32_matmul_precision() == "high"
+    finally:
+        torch.set_float32_matmul_precision("highest")
     assert json.loads((folder / "config.json").read_text())["hyperparameters"]["matmul_precision"] == "medium"
-    assert torch.get_float32_matmul_precision() == "highest"
-    with pytest.raises(ValueError, match="matmul_precision must be one of"):
-        resolve_config("lilac/PointReach-v0", "lilac", {"matmul_precision": "low"})
+    for algo in ("lilac", "ppo"):
+        with pytest.raises(ValueError, match="matmul_precision must be one of"):
+            resolve_config("lilac/PointReach-v0", algo, {"matmul_precision": "low"})
 
 
 @pytest.mark.parametrize("field,value,message", [

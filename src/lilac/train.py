@@ -16,6 +16,7 @@ on CPU, the rows an uninterrupted run with the same seed writes (apart from wall
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import io
@@ -26,7 +27,7 @@ import platform
 import random
 import sys
 import time
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -333,7 +334,12 @@ class Trainer:
 
     # -- the loop ------------------------------------------------------------------------------
     def run_episode(self) -> dict[str, Any]:
-        """Play one episode (an Open World segment), then let the agent learn from it."""
+        """Play one episode (an Open World segment), then let the agent learn from it, with the
+        run's matrix-product precision (process-wide in torch, so set for the episode only)."""
+        with matmul_precision(self.matmul_precision):
+            return self._play_and_learn()
+
+    def _play_and_learn(self) -> dict[str, Any]:
         if self.needs_reset:
             self.obs, self.info = self.env.reset()
         task, task_index = self.info["task"], self.info["task_index"]
@@ -371,9 +377,6 @@ class Trainer:
                    disable=not self.spec.progress, unit="step", dynamic_ncols=True)
         last_checkpoint = time.monotonic()
         episodes_this_call = 0
-        # Process-wide in torch, so set for the run's duration only.
-        caller_precision = torch.get_float32_matmul_precision()
-        torch.set_float32_matmul_precision(self.matmul_precision)
         try:
             while self.env_steps < self.spec.total_steps:
                 started = time.perf_counter()
@@ -395,11 +398,21 @@ class Trainer:
                 if stop:
                     break
         finally:
-            torch.set_float32_matmul_precision(caller_precision)
             bar.close()
             self.scalars.close()
             self.env.close()
         return self.out
+
+
+@contextlib.contextmanager
+def matmul_precision(precision: str) -> Iterator[None]:
+    """``torch.set_float32_matmul_precision(precision)`` inside the block, the caller's setting after it."""
+    caller = torch.get_float32_matmul_precision()
+    torch.set_float32_matmul_precision(precision)
+    try:
+        yield
+    finally:
+        torch.set_float32_matmul_precision(caller)
 
 
 def train(spec: RunSpec, resume: bool = False) -> Path:

@@ -76,7 +76,7 @@ def numbered_episode(number, length):
 
 
 def test_steps_drawn_from_each_episode_are_its_own_whole_transitions():
-    # A ring of 12 slots holding episodes of 5 and 7: the newest episodes wrap around its end.
+    # A ring of 12 slots: episode 3 (7 transitions) wraps around its end.
     replay = EpisodeReplay(12, 2, 1)
     for number, length in [(1, 5), (2, 5), (3, 7), (4, 5)]:
         replay.add_episode(number, numbered_episode(number, length))
@@ -91,6 +91,9 @@ def test_steps_drawn_from_each_episode_are_its_own_whole_transitions():
         for field in (batch.obs[row, :, 0], batch.obs[row, :, 1], batch.action[row, :, 0]):
             torch.testing.assert_close(field, batch.reward[row])
         torch.testing.assert_close(batch.next_obs[row, :, 0], batch.reward[row] + 0.5)
+    # The draws are those of one uniform number per drawn step, from the agent's generator.
+    offsets = (torch.rand(40, 4, generator=torch.Generator().manual_seed(0)) * batch.lengths.unsqueeze(1)).long()
+    torch.testing.assert_close(batch.reward, offsets + torch.tensor([300.0, 400.0] * 20).unsqueeze(1))
     # Every transition of each episode turns up.
     assert set((batch.reward[0::2] - 300).flatten().tolist()) == set(range(7))
     assert set((batch.reward[1::2] - 400).flatten().tolist()) == set(range(5))
@@ -98,3 +101,5 @@ def test_steps_drawn_from_each_episode_are_its_own_whole_transitions():
     whole = replay.gather_episodes([0, 1], steps=7, generator=generator)
     assert whole.mask.tolist() == [[1] * 7, [1] * 5 + [0] * 2]
     assert whole.reward[1].tolist() == [400, 401, 402, 403, 404, 404, 404]
+    with pytest.raises(ValueError, match="generator"):
+        replay.gather_episodes([0, 1], steps=4)

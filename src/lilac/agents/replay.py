@@ -98,10 +98,10 @@ class EpisodeReplay:
                        steps: int | None = None) -> tuple[EpisodeBatch, int]:
         """``windows`` runs of ``length + 1`` consecutive stored episodes.
 
-        Returns the episodes ordered (window, position) as a batch of ``windows * (length + 1)`` (with
-        ``steps``, that many transitions of each: ``gather_episodes``) and the number of episodes per
-        window: position 0 is the episode before each window, whose posterior feeds the prior of the
-        window's first episode.
+        Returns the episodes ordered (window, position) as a batch of ``windows * (length + 1)``, whole
+        or ``steps`` transitions of each as ``gather_episodes`` gives them, and the number of episodes
+        per window: position 0 is the episode before each window, whose posterior feeds the prior of
+        the window's first episode.
         """
         span = length + 1
         if self.num_episodes < span:
@@ -114,11 +114,13 @@ class EpisodeReplay:
                         generator: torch.Generator | None = None) -> EpisodeBatch:
         """Episodes at the given positions in the FIFO (0 = oldest), padded to the longest.
 
-        With ``steps``, and episodes longer than that, each episode is instead ``steps`` of its
-        transitions drawn uniformly with replacement: with a permutation-invariant episode encoder, an
-        unbiased sample of its context at a cost that does not depend on the episode length. Only the
-        drawn transitions are read.
+        With ``steps``, once the longest of them is longer than that, every episode is instead
+        ``steps`` of its transitions drawn uniformly with replacement by ``generator``: with a
+        permutation-invariant episode encoder, an unbiased sample of its context at a cost that does
+        not depend on the episode length. Only the drawn transitions are read.
         """
+        if steps is not None and generator is None:
+            raise ValueError("drawing steps from episodes needs the agent's generator")
         chosen = [self.episodes[p] for p in positions]
         lengths = torch.tensor([c[2] for c in chosen])
         starts = torch.tensor([c[1] for c in chosen]).unsqueeze(1)
