@@ -146,7 +146,8 @@ def main() -> None:
         "updates_per_s": medians, "updates_per_s_rounds": rates,
         "ratios": {"ours_sac_over_sb3_sac": round(medians["ours_sac"] / medians["sb3_sac"], 2),
                    "lilac_update_cost_over_ours_sac": round(medians["ours_sac"] / medians["ours_lilac"], 2),
-                   "lilac_late_update_cost_over_ours_sac": round(medians["ours_sac"] / medians["ours_lilac_late"], 2),
+                   "lilac_late_update_cost_over_ours_sac":
+                       round(medians["ours_sac"] / medians["ours_lilac_late"], 2),
                    "ours_sac_medium_over_sb3_sac": round(medians["ours_sac_medium"] / medians["sb3_sac"], 2),
                    "lilac_medium_update_cost_over_ours_sac_medium":
                        round(medians["ours_sac_medium"] / medians["ours_lilac_medium"], 2)},

@@ -2,13 +2,13 @@
 
 The updates of ``benchmarks/throughput.py`` (SAC on HalfCheetah-v5 with 2x256 networks and batch 256;
 LILAC with its lilac/HalfCheetahVel-v0 preset, timed past the preset's beta switches), one torch
-thread. Each top-level operator's CPU time goes to the outermost network whose forward pass ran it
+thread. Each top-level operator's time goes to the outermost network whose forward pass ran it
 (actor, critics, encoder, decoder, prior), to the backward pass, to the optimizer (zero_grad and the
 Adam step), or to the rest of the update (replay sampling, losses, the target network's averaging).
 The parts count time inside operators; the time between them (Python, and the profiler's own
-bookkeeping) is reported as one remainder. All of it is wall time: run it on a quiet machine. Profiling slows every operator, so the parts are shares
-of a slowed update: compare them with one another, and take updates per second from
-``throughput.py``.
+bookkeeping) is reported as one remainder. All of it is wall time: run it on a quiet machine.
+Profiling slows every operator, so the parts are shares of a slowed update: compare them with one
+another, and take updates per second from ``throughput.py``.
 
     python benchmarks/update_profile.py --updates 50 --out results/update_profile.json
 """
@@ -72,7 +72,8 @@ def profile_updates(agent, updates: int) -> dict[str, object]:
     operators = 0
     for event in prof.events():
         enclosing = event.cpu_parent
-        if not event.name.startswith("aten::") or (enclosing is not None and enclosing.name.startswith("aten::")):
+        nested = enclosing is not None and enclosing.name.startswith("aten::")
+        if not event.name.startswith("aten::") or nested:
             continue  # only top-level operators, each with its whole time
         part, where = part_of(event)
         totals[part] += event.cpu_time_total

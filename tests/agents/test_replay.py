@@ -92,7 +92,8 @@ def test_steps_drawn_from_each_episode_are_its_own_whole_transitions():
             torch.testing.assert_close(field, batch.reward[row])
         torch.testing.assert_close(batch.next_obs[row, :, 0], batch.reward[row] + 0.5)
     # The draws are those of one uniform number per drawn step, from the agent's generator.
-    offsets = (torch.rand(40, 4, generator=torch.Generator().manual_seed(0)) * batch.lengths.unsqueeze(1)).long()
+    uniform = torch.rand(40, 4, generator=torch.Generator().manual_seed(0))
+    offsets = (uniform * batch.lengths.unsqueeze(1)).long()
     torch.testing.assert_close(batch.reward, offsets + torch.tensor([300.0, 400.0] * 20).unsqueeze(1))
     # Every transition of each episode turns up.
     assert set((batch.reward[0::2] - 300).flatten().tolist()) == set(range(7))

@@ -20,8 +20,8 @@ def hp(default: Any, help: str) -> Any:  # noqa: A002  (the field's help text)
 #: ``torch.set_float32_matmul_precision`` values a run may ask for: float32 products, or products of
 #: bfloat16-rounded inputs accumulated in float32 (AMX or AVX512-BF16 on CPUs that have them).
 MATMUL_PRECISIONS = ("highest", "medium")
-MATMUL_PRECISION_HELP = ("float32 matrix products: 'highest' (IEEE float32) or 'medium' (bfloat16-rounded inputs, "
-                         "faster on CPUs with AMX; README, Update throughput)")
+MATMUL_PRECISION_HELP = ("float32 matrix products: 'highest' (IEEE float32) or 'medium' (bfloat16-rounded "
+                         "inputs, faster on CPUs with AMX; README, Update throughput)")
 
 
 def check_matmul_precision(value: str) -> None:
