@@ -10,7 +10,7 @@ JOBS ?= 2
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: run test install bench clean
+.PHONY: run test lint install bench clean
 
 install: $(STAMP)
 
@@ -26,6 +26,11 @@ run: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -n $(JOBS) -q
+
+# The rule set is pinned in pyproject.toml, so any ruff of the dev extra reads the same checks.
+lint: $(STAMP)
+	$(BIN)/python -m pip install --quiet "ruff>=0.5,<1"
+	$(BIN)/python -m ruff check .
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/env_speed.py

@@ -26,8 +26,11 @@ itself is not modified), this measures:
   (supervised, no decoder), with a linear head after the mean over time and with a one-layer MLP
   head: train and held-out R^2. It separates what the architecture can represent from what the
   ELBO makes it learn.
-- ``prior_r2_by_phase``: R^2 of the prior's predicted latent mean against the coming episode's
-  posterior mean over training, from ``episodes.csv`` in ``--phases`` consecutive chunks.
+- ``prior_r2_by_phase``: over training, from ``episodes.csv`` in ``--phases`` consecutive chunks:
+  the R^2 of the prior's predicted latent mean against the coming episode's posterior mean, and
+  5-fold cross-validated linear task probes of each, as logged then (the encoder and prior of that time, not
+  the final ones). When returns fall, these say whether the posterior stopped carrying the task
+  (inference) or only the prior stopped predicting it.
 
     python benchmarks/diagnose_lilac.py runs/bench/pointreach-50/lilac-s0 --out results/diagnosis.json
 """
@@ -119,6 +122,18 @@ def held_out_probes(features: np.ndarray, targets: np.ndarray, seed: int = 0) ->
             "knn5": r2(targets[train][neighbours].mean(1), targets[test])}
 
 
+def cross_validated_linear_r2(features: np.ndarray, targets: np.ndarray, folds: int = 5) -> float:
+    """R^2 of a linear probe's out-of-fold predictions, folds interleaved in time: steadier than one
+    random half on the few dozen episodes of a phase of training."""
+    design = np.c_[features, np.ones(len(features))]
+    prediction = np.empty_like(targets)
+    fold = np.arange(len(features)) % folds
+    for k in range(folds):
+        weights = np.linalg.lstsq(design[fold != k], targets[fold != k], rcond=None)[0]
+        prediction[fold == k] = design[fold == k] @ weights
+    return r2(prediction, targets)
+
+
 def read_rows(folder: Path) -> list[dict[str, str]]:
     with open(folder / "episodes.csv", newline="") as handle:
         return list(csv.DictReader(handle))
@@ -207,16 +222,24 @@ def encoder_capacity(trainer: Trainer, rows: list[dict[str, str]], steps: int, s
 
 
 def prior_r2_by_phase(rows: list[dict[str, str]], phases: int) -> list[dict[str, float]]:
-    prior_columns = [c for c in rows[0] if c.startswith("prior_mean_")]
-    posterior_columns = [c for c in rows[0] if c.startswith("posterior_mean_")]
-    prior = np.array([[float(r[c]) for c in prior_columns] for r in rows])
-    posterior = np.array([[float(r[c]) for c in posterior_columns] for r in rows])
+    def column(prefix: str) -> np.ndarray:
+        return np.array([[float(r[c]) for c in rows[0] if c.startswith(prefix)] for r in rows])
+
+    prior, posterior = column("prior_mean_"), column("posterior_mean_")
+    task = np.array([[float(r[c]) for c in varying_task_columns(rows)] for r in rows])
     returns = np.array([float(r["return"]) for r in rows])
     chunk = max(1, len(rows) // phases)
-    return [{"first_episode": start + 1, "last_episode": min(start + chunk, len(rows)),
-             "mean_return": float(returns[start:start + chunk].mean()),
-             "prior_r2": r2(prior[start:start + chunk], posterior[start:start + chunk])}
-            for start in range(0, chunk * phases, chunk) if start < len(rows)]
+    result = []
+    for start in range(0, chunk * phases, chunk):
+        if start >= len(rows):
+            break
+        part = slice(start, start + chunk)
+        result.append({"first_episode": start + 1, "last_episode": min(start + chunk, len(rows)),
+                       "mean_return": float(returns[part].mean()),
+                       "prior_r2": r2(prior[part], posterior[part]),
+                       "posterior_task_probe_r2": cross_validated_linear_r2(posterior[part], task[part]),
+                       "prior_task_probe_r2": cross_validated_linear_r2(prior[part], task[part])})
+    return result
 
 
 def diagnose(folder: Path, episodes: int, phases: int, seed: int, capacity_steps: int) -> dict:
@@ -253,7 +276,9 @@ def main() -> None:
         print(f"{result['run']}: returns {result['returns']}; task probe linear {probe['linear']:.2f} "
               f"knn {probe['knn5']:.2f}; prior R2 stored state {result['prior_r2_stored_state']:.2f}, carried "
               f"{result['prior_r2_carried_state']:.2f}; trilateration {result.get('goal_trilateration_r2', float('nan')):.2f}; "
-              f"prior R2 by phase {[round(p['prior_r2'], 2) for p in result['prior_r2_by_phase']]}"
+              f"prior R2 by phase {[round(p['prior_r2'], 2) for p in result['prior_r2_by_phase']]}; "
+              f"posterior task probe by phase "
+              f"{[round(p['posterior_task_probe_r2'], 2) for p in result['prior_r2_by_phase']]}"
               + (f"; encoder capacity {result['encoder_capacity']}" if "encoder_capacity" in result else ""))
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -352,7 +352,7 @@ def launch(commands: dict[str, list[str]], jobs: int, log_dir: Path) -> list[str
                 if process.returncode != 0:
                     failures.append(name)
     finally:  # interrupted: stop our runs, so that a restarted benchmark does not race them
-        for name, process, log in running:
+        for _name, process, log in running:
             process.terminate()
             process.wait()
             log.close()

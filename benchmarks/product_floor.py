@@ -29,7 +29,6 @@ from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils.flop_counter import FlopCounterMode
 
 from lilac.train import atomic_write_bytes
-
 from throughput import BATCH, LATE_GRADIENT_STEP, compared_agents, rate, timing_arguments
 
 PRODUCTS = {torch.ops.aten.mm.default, torch.ops.aten.addmm.default, torch.ops.aten.bmm.default,

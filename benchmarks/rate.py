@@ -22,7 +22,6 @@ import sys
 from pathlib import Path
 
 from learning import FINAL_FRACTION, pending_runs, run_folders, run_pool, summarise, write_outputs
-
 from lilac.plot import COLORS, save_figure
 from lilac.train import atomic_write_bytes
 

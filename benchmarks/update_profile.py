@@ -26,7 +26,6 @@ import torch
 from torch.profiler import ProfilerActivity, profile
 
 from lilac.train import atomic_write_bytes
-
 from throughput import LATE_GRADIENT_STEP, ours
 
 PARTS = {"TanhGaussianActor": "actor", "TwinQ": "critics", "EpisodeEncoder": "encoder", "Decoder": "decoder",

@@ -28,7 +28,6 @@ from pathlib import Path
 import torch
 
 from lilac.train import atomic_write_bytes, matmul_precision
-
 from throughput import ours
 
 

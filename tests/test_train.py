@@ -6,8 +6,16 @@ import pytest
 import torch
 
 from lilac.presets import resolve_config
-from lilac.train import (CHECKPOINT_NAME, NonFiniteLossError, RunError, config_fingerprint, read_checkpoint, train,
-                         with_current_defaults, write_checkpoint)
+from lilac.train import (
+    CHECKPOINT_NAME,
+    NonFiniteLossError,
+    RunError,
+    config_fingerprint,
+    read_checkpoint,
+    train,
+    with_current_defaults,
+    write_checkpoint,
+)
 from tests.runs import point_reach_spec, rows
 
 SMALL = {"hidden": [16, 16], "random_steps": 50, "learning_starts": 50, "batch_size": 16}

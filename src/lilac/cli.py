@@ -13,6 +13,7 @@ from typing import Any
 from lilac.agents.config import field_help, parse_value
 from lilac.presets import ALGORITHMS, algorithm, resolve_config
 
+
 class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
     """Shows an option's default unless it has none (the hyperparameters state their own)."""
 

@@ -226,8 +226,8 @@ def test_rl_latent_is_the_posterior_sample_or_its_mean(train_latent):
     for noise_seed in (1, 2):
         # The same agent, windows and transitions; only the reparameterisation noise differs.
         twin = copy.deepcopy(agent)
-        losses = twin.sac.losses
-        twin.sac.losses = lambda obs, *a, **k: latents.append(obs[:, 3:].clone()) or losses(obs, *a, **k)
+        twin.sac.losses = (lambda obs, *a, losses=twin.sac.losses, **k:
+                           latents.append(obs[:, 3:].clone()) or losses(obs, *a, **k))
         torch.manual_seed(noise_seed)
         twin.update()
     assert torch.allclose(latents[0], latents[1]) == (train_latent != "sample")

@@ -2,7 +2,8 @@ import math
 
 import pytest
 import torch
-from torch.distributions import Independent, Normal, TransformedDistribution, kl_divergence as torch_kl
+from torch.distributions import Independent, Normal, TransformedDistribution
+from torch.distributions import kl_divergence as torch_kl
 from torch.distributions.transforms import AffineTransform, TanhTransform
 
 from lilac.agents.distributions import DiagGaussian, WeightSchedule, kl_divergence, product

@@ -154,7 +154,7 @@ def test_observation_and_reward_normalisation_and_round_trip():
         np.testing.assert_array_equal(getattr(copy.obs_normalizer.stats, name), getattr(stats, name))
         np.testing.assert_array_equal(getattr(copy.reward_scaler.stats, name), getattr(reward_stats, name))
     assert copy.reward_scaler.discounted_return == 7.0 and copy.rollout.pos == 5
-    for t in range(5, 70):      # past a full rollout, so an update runs on both
+    for _ in range(5, 70):      # past a full rollout, so an update runs on both
         x = rng.normal(size=3)
         np.testing.assert_array_equal(_step(agent, obs[5], 1.0, x), _step(copy, obs[5], 1.0, x))
         obs[5] = x

@@ -11,7 +11,6 @@ from lilac.agents.replay import EpisodeReplay
 from lilac.agents.slac import LatentModel, SequenceSampler, SLACAgent, SLACConfig
 from lilac.presets import resolve_config
 from lilac.train import Trainer, train
-
 from tests.runs import point_reach_spec, rows
 
 TINY = dict(z1_dim=3, z2_dim=2, encoder_hidden=[8], decoder_hidden=[8], hidden=[8])

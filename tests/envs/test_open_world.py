@@ -10,8 +10,14 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from lilac.envs.open_world import (AGENT_RADIUS, CELL, DISPLACEMENT_SCALE, NUM_SECTORS, PELLET_RADIUS,
-                                   SENSING_RANGE)
+from lilac.envs.open_world import (
+    AGENT_RADIUS,
+    CELL,
+    DISPLACEMENT_SCALE,
+    NUM_SECTORS,
+    PELLET_RADIUS,
+    SENSING_RANGE,
+)
 from lilac.envs.schedules import ConstantSchedule
 from tests.envs.formulas import open_world
 

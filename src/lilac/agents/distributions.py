@@ -16,7 +16,7 @@ class DiagGaussian:
     log_std: torch.Tensor
 
     @classmethod
-    def from_params(cls, params: torch.Tensor) -> "DiagGaussian":
+    def from_params(cls, params: torch.Tensor) -> DiagGaussian:
         """Split a network's output (..., 2d) into mean and a clamped log-std."""
         mean, log_std = params.chunk(2, dim=-1)
         return cls(mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX))

@@ -79,7 +79,14 @@ from lilac.agents.distributions import DiagGaussian, WeightSchedule, kl_divergen
 from lilac.agents.networks import mlp, scale_gradient
 from lilac.agents.normalization import RunningStandardizer
 from lilac.agents.replay import EpisodeBatch, EpisodeReplay
-from lilac.agents.sac import MetricAccumulator, OffPolicyAgent, SACConfig, SoftActorCritic, as_tensor, make_adam
+from lilac.agents.sac import (
+    MetricAccumulator,
+    OffPolicyAgent,
+    SACConfig,
+    SoftActorCritic,
+    as_tensor,
+    make_adam,
+)
 
 ACT_LATENT_CHOICES = ("mean", "sample")
 TRAIN_LATENT_CHOICES = ("sample", "mean", "prior")

@@ -91,7 +91,14 @@ from lilac.agents.config import check_fields, hp
 from lilac.agents.distributions import DiagGaussian, kl_divergence
 from lilac.agents.networks import mlp
 from lilac.agents.replay import EpisodeReplay
-from lilac.agents.sac import MetricAccumulator, OffPolicyAgent, SACConfig, SoftActorCritic, as_tensor, make_adam
+from lilac.agents.sac import (
+    MetricAccumulator,
+    OffPolicyAgent,
+    SACConfig,
+    SoftActorCritic,
+    as_tensor,
+    make_adam,
+)
 
 #: The smallest spread an observation is divided by: a dimension constant in the pre-training data
 #: (a fixed object, a padded zero) is then centred, not blown up.
@@ -169,7 +176,7 @@ class SequenceBatch:
     history: torch.Tensor       # (B, history)
     next_history: torch.Tensor  # (B, history)
 
-    def rows(self, first: int, stop: int) -> "SequenceBatch":
+    def rows(self, first: int, stop: int) -> SequenceBatch:
         return SequenceBatch(**{f.name: getattr(self, f.name)[first:stop] for f in dataclasses.fields(self)})
 
 

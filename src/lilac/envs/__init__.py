@@ -14,8 +14,7 @@ from typing import Any
 import gymnasium as gym
 
 from lilac.envs.core import DPMDPEnv, TaskLifetime, TaskSpec
-from lilac.envs.schedules import (ConstantSchedule, FunctionSchedule, GaussianRandomWalk, MarkovJumps,
-                                  Schedule)
+from lilac.envs.schedules import ConstantSchedule, FunctionSchedule, GaussianRandomWalk, MarkovJumps, Schedule
 
 #: Environment id -> entry point.
 ENVIRONMENTS = {

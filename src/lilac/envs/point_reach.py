@@ -13,8 +13,17 @@ import numpy as np
 
 from lilac.envs import raster
 from lilac.envs.core import DPMDPEnv
-from lilac.envs.reaching import (ACTION_SCALE, DEFAULT_RATE, EPISODE_STEPS, GOAL_SPEC, HAND_START,
-                                 WORKSPACE_HIGH, WORKSPACE_LOW, goal_schedule, reach_reward)
+from lilac.envs.reaching import (
+    ACTION_SCALE,
+    DEFAULT_RATE,
+    EPISODE_STEPS,
+    GOAL_SPEC,
+    HAND_START,
+    WORKSPACE_HIGH,
+    WORKSPACE_LOW,
+    goal_schedule,
+    reach_reward,
+)
 from lilac.envs.schedules import Schedule
 
 

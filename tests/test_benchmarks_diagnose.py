@@ -1,0 +1,49 @@
+"""benchmarks/diagnose_lilac.py: the per-phase analysis it reads from a run's episodes.csv."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.append(str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+import diagnose_lilac
+
+
+def lifetime_rows(episodes: int, seed: int = 0) -> list[dict[str, str]]:
+    """Rows whose posterior is a linear image of the goal in the first half of training and noise
+    in the second, and whose prior predicts the posterior throughout."""
+    rng = np.random.default_rng(seed)
+    goals = rng.uniform(-1, 1, (episodes, 2))
+    mixing = rng.normal(size=(2, 3))
+    posterior = np.where(np.arange(episodes)[:, None] < episodes // 2, goals @ mixing,
+                         rng.normal(size=(episodes, 3)))
+    prior = posterior + 0.01 * rng.normal(size=posterior.shape)
+    rows = []
+    for i in range(episodes):
+        row = {"episode": str(i + 1), "return": str(-float(i)), "task_index": str(i + 1),
+               "task_goal_0": str(goals[i, 0]), "task_goal_1": str(goals[i, 1]), "task_goal_2": "0.2"}
+        row.update({f"prior_mean_{k}": str(prior[i, k]) for k in range(3)})
+        row.update({f"posterior_mean_{k}": str(posterior[i, k]) for k in range(3)})
+        rows.append(row)
+    return rows
+
+
+def test_phases_tell_a_posterior_that_stopped_carrying_the_task():
+    phases = diagnose_lilac.prior_r2_by_phase(lifetime_rows(80), 2)
+    assert [(p["first_episode"], p["last_episode"]) for p in phases] == [(1, 40), (41, 80)]
+    early, late = phases
+    assert early["posterior_task_probe_r2"] > 0.99 and early["prior_task_probe_r2"] > 0.99
+    assert late["posterior_task_probe_r2"] < 0.2 and late["prior_task_probe_r2"] < 0.2
+    # The prior keeps predicting the posterior in both: only the probes see the loss of the task.
+    assert early["prior_r2"] > 0.99 and late["prior_r2"] > 0.99
+    assert early["mean_return"] == -np.arange(40).mean()
+
+
+def test_cross_validated_probe_scores_out_of_fold_predictions():
+    rng = np.random.default_rng(1)
+    features = rng.normal(size=(30, 4))
+    targets = features @ rng.normal(size=(4, 2)) + 3.0
+    assert diagnose_lilac.cross_validated_linear_r2(features, targets) > 0.999
+    # Noise it cannot fit in-sample is scored below zero out of fold, as a held-out probe must be.
+    assert diagnose_lilac.cross_validated_linear_r2(rng.normal(size=(30, 4)), targets) < 0.0
