@@ -2,7 +2,19 @@
 
 import csv
 
+from lilac.presets import algorithm
 from lilac.train import RunSpec
+
+# Tiny settings, applied to the fields each algorithm's config has.
+TINY = {"hidden": [16, 16], "batch_size": 16, "random_steps": 100, "learning_starts": 100, "latent_dim": 2,
+        "encoder_hidden": [8], "decoder_hidden": [8], "prior_hidden": 8, "episode_windows": 2, "window_length": 1,
+        "context_steps": 8, "n_steps": 64, "minibatch_size": 16, "n_epochs": 1, "pretrain_steps": 5,
+        "z1_dim": 4, "z2_dim": 2, "sequence_batch": 4}
+
+
+def tiny_overrides(algo):
+    fields = algorithm(algo).config.__dataclass_fields__
+    return {k: v for k, v in TINY.items() if k in fields}
 
 
 def point_reach_spec(tmp_path, algo, name, overrides, **kwargs):

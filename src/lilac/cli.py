@@ -1,4 +1,4 @@
-"""The ``lilac`` command: train, resume, plot, and inspect presets and environments."""
+"""The ``lilac`` command: train, resume, plot, evaluate, and inspect presets and environments."""
 
 from __future__ import annotations
 
@@ -83,6 +83,21 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("--smooth", type=int, default=10, help="moving-average window, in episodes")
     plot.add_argument("--title", default=None, help="figure title (default: the environment id)")
 
+    evaluate = commands.add_parser(
+        "evaluate", help="play a run's agent on the episodes that come next in its lifetime, learning nothing",
+        formatter_class=_HelpFormatter,
+        description="Restores the run from its last checkpoint (the folder is only read) and plays the "
+                    "episodes that follow, acting as in training but with the policy's mean action; "
+                    "no episode is stored and nothing is learned, so a checkpoint always evaluates the same.")
+    evaluate.add_argument("run", type=Path, help="a run folder written by `lilac train`")
+    evaluate.add_argument("--episodes", type=int, default=10, help="coming episodes to play")
+    evaluate.add_argument("--stochastic", action="store_true",
+                          help="sample the policy's actions instead of taking their mean")
+    evaluate.add_argument("--out", type=Path, default=None, help="CSV of the episodes (default: none)")
+    evaluate.add_argument("--video", type=Path, default=None, help="GIF of the first --video-episodes episodes")
+    evaluate.add_argument("--video-episodes", type=int, default=1, help="episodes the video shows")
+    evaluate.add_argument("--threads", type=int, default=1, help="torch threads")
+
     config = commands.add_parser("config", help="print the resolved hyperparameters for an environment",
                                  formatter_class=_HelpFormatter)
     config.add_argument("env_id", help="environment id, e.g. lilac/SawyerReach-v0 (see `lilac envs`)")
@@ -129,6 +144,22 @@ def _plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _evaluate(args: argparse.Namespace) -> int:
+    from lilac.evaluate import EvaluationSpec, evaluate, summary, write_csv
+
+    rows = evaluate(EvaluationSpec(run=args.run, episodes=args.episodes, stochastic=args.stochastic,
+                                   video=args.video, video_episodes=args.video_episodes, threads=args.threads))
+    for row in rows:
+        print(f"episode {row['episode']} (task {row['task_index']}): return {row['return']:.3f}")
+    print(summary(rows))
+    if args.out:
+        write_csv(args.out, rows)
+        print(f"wrote {args.out}")
+    if args.video:
+        print(f"wrote {args.video}")
+    return 0
+
+
 def _config(args: argparse.Namespace) -> int:
     import gymnasium as gym
 
@@ -153,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     from lilac.train import RunError
 
-    handlers = {"train": _train, "plot": _plot, "config": _config, "envs": _envs}
+    handlers = {"train": _train, "plot": _plot, "evaluate": _evaluate, "config": _config, "envs": _envs}
     try:
         return handlers[args.command](args)
     except (RunError, ValueError, FileNotFoundError) as error:

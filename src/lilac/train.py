@@ -32,7 +32,7 @@ import platform
 import random
 import sys
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -196,10 +196,12 @@ def build_config(spec: RunSpec) -> tuple[dict[str, Any], Any]:
     return config, hyper
 
 
-def make_env(config: Mapping[str, Any]) -> gym.Env:
+def make_env(config: Mapping[str, Any], render_mode: str | None = None) -> gym.Env:
     kwargs = dict(config["env_kwargs"])
     if config["oracle"]:
         kwargs["oracle"] = True
+    if render_mode is not None:
+        kwargs["render_mode"] = render_mode
     try:
         return gym.make(config["env_id"], **kwargs)
     except (ValueError, TypeError) as error:
@@ -364,6 +366,39 @@ def parameters_finite(optimizer: torch.optim.Optimizer) -> bool:
     return bool(torch.stack(checks).all())
 
 
+@dataclass
+class PlayedEpisode:
+    """An episode (an Open World segment) as played, and where the environment stands after it."""
+
+    episode_return: float
+    length: int
+    obs: np.ndarray
+    info: dict[str, Any]
+    needs_reset: bool
+
+
+def play_episode(env: gym.Env, obs: np.ndarray, act: Callable[[np.ndarray], np.ndarray],
+                 observe: Callable[..., None], frames: list[np.ndarray] | None = None) -> PlayedEpisode:
+    """Step ``env`` from ``obs`` with ``act`` until the episode ends, handing each transition to
+    ``observe``; with ``frames``, every rendered state is appended to it, the last one included."""
+    episode_return, length = 0.0, 0
+    while True:
+        if frames is not None:
+            frames.append(env.render())
+        action = act(obs)
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        observe(obs, action, reward, next_obs, terminated, truncated, info)
+        episode_return += float(reward)
+        length += 1
+        obs = next_obs
+        # A never-ending world ends an episode where its next segment starts, with no reset.
+        if terminated or truncated or info.get("segment_start"):
+            break
+    if frames is not None:
+        frames.append(env.render())
+    return PlayedEpisode(episode_return, length, obs, info, needs_reset=bool(terminated or truncated))
+
+
 class Trainer:
     """One run's state and loop."""
 
@@ -453,22 +488,10 @@ class Trainer:
             self.obs, self.info = self.env.reset()
         task, task_index = self.info["task"], self.info["task_index"]
         self.agent.begin_episode(self.obs, self.info)
-        episode_return, length = 0.0, 0
-        while True:
-            action = self.agent.act(self.obs)
-            next_obs, reward, terminated, truncated, info = self.env.step(action)
-            self.agent.record(self.obs, action, reward, next_obs, terminated, truncated, info)
-            episode_return += float(reward)
-            length += 1
-            self.obs, self.info = next_obs, info
-            if terminated or truncated:
-                self.needs_reset = True
-                break
-            if info.get("segment_start"):  # a never-ending world: each segment is an episode
-                self.needs_reset = False
-                break
+        played = play_episode(self.env, self.obs, self.agent.act, self.agent.record)
+        self.obs, self.info, self.needs_reset = played.obs, played.info, played.needs_reset
         self.episode += 1
-        self.env_steps += length
+        self.env_steps += played.length
         metrics = self.agent.end_episode(self.episode)
         bad = sorted(name for name, value in metrics.items() if not math.isfinite(value))
         # A step can have finite losses and non-finite gradients; its parameters must not be checkpointed.
@@ -478,8 +501,8 @@ class Trainer:
             raise NonFiniteLossError(
                 f"non-finite {', '.join(bad)} after episode {self.episode}; stopping. The last good checkpoint "
                 f"is kept at {self.out / CHECKPOINT_NAME}")
-        row = {"episode": self.episode, "env_steps": self.env_steps, "return": episode_return, "length": length,
-               "task_index": task_index, **task_columns(task), **self.agent.episode_log()}
+        row = {"episode": self.episode, "env_steps": self.env_steps, "return": played.episode_return,
+               "length": played.length, "task_index": task_index, **task_columns(task), **self.agent.episode_log()}
         return {"row": row, "metrics": metrics}
 
     def run(self) -> Path:

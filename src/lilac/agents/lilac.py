@@ -337,12 +337,13 @@ class LILACAgent(OffPolicyAgent):
         latent coordinate spreads about 1, so raw, the latent dominates the networks' first layer)."""
         return self.scales.observation(obs) if self.config.standardize_obs else obs
 
-    def policy_action(self, obs: np.ndarray) -> np.ndarray:
-        action, _ = self.sac.actor(torch.cat([self.rl_observation(as_tensor(obs).unsqueeze(0)), self.z_act], dim=-1))
+    def policy_action(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        state = self.rl_observation(as_tensor(obs).unsqueeze(0))
+        action, _ = self.sac.actor(torch.cat([state, self.z_act], dim=-1), deterministic)
         return action.squeeze(0).numpy()
 
-    def record(self, obs, action, reward, next_obs, terminated, truncated, info) -> None:
-        super().record(obs, action, reward, next_obs, terminated, truncated, info)
+    def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> None:
+        super().observe(obs, action, reward, next_obs, terminated, truncated, info)
         if self.config.filter_within_episode:
             self.filter_latent(obs, action, reward, next_obs)
 
@@ -369,6 +370,10 @@ class LILACAgent(OffPolicyAgent):
             for _ in range(count):
                 metrics.add(self.update())
         return metrics.means()
+
+    def end_evaluation_episode(self) -> None:
+        """The episode's posterior feeds the prior of the next, as in training; nothing is stored."""
+        self.infer_episode()
 
     def infer_episode(self, update_scales: bool = False) -> DiagGaussian:
         """q(z | tau) of the episode just played; its mean feeds the prior of the next episode."""

@@ -304,6 +304,21 @@ class PPOAgent:
         self.pending = (normalised, action, float(log_prob), float(value))
         return np.clip(action, self.action_low, self.action_high)
 
+    # -- evaluation: acting without learning ---------------------------------------------------
+    def evaluation_action(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
+        """The policy's mean action (or a sample of it), read through the observation statistics
+        without adding to them."""
+        with torch.no_grad():
+            mean = self.model.actor(as_tensor(self.obs_normalizer(obs, update=False)))
+            action = mean if deterministic else mean + self.model.log_std.exp() * torch.randn(mean.shape)
+        return np.clip(action.numpy(), self.action_low, self.action_high)
+
+    def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> None:
+        """Nothing: PPO's policy reads only the current observation."""
+
+    def end_evaluation_episode(self) -> None:
+        """Nothing to carry: PPO's policy keeps no state across episodes."""
+
     def value_of(self, obs: np.ndarray) -> float:
         """V of a raw observation, normalised by the current statistics without adding to them."""
         with torch.no_grad():

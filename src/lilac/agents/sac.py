@@ -212,13 +212,27 @@ class OffPolicyAgent:
         with torch.no_grad():
             return self.policy_action(obs)
 
-    def policy_action(self, obs: np.ndarray) -> np.ndarray:
+    def policy_action(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         raise NotImplementedError
 
     def record(self, obs, action, reward, next_obs, terminated, truncated, info) -> None:
+        self.observe(obs, action, reward, next_obs, terminated, truncated, info)
+        self.env_steps += 1
+
+    def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> None:
+        """What acting in the rest of the episode needs of a step (the episode so far); all that an
+        evaluation, which learns nothing, does with it."""
         # Only termination is stored: a truncated episode's last state still bootstraps.
         self.recorder.add(obs, action, reward, next_obs, terminated)
-        self.env_steps += 1
+
+    # -- evaluation: acting without learning ---------------------------------------------------
+    def evaluation_action(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
+        """The policy's action (its mean, unless ``deterministic`` is false), never the random phase's."""
+        with torch.no_grad():
+            return self.policy_action(obs, deterministic)
+
+    def end_evaluation_episode(self) -> None:
+        """Carry the acting state into the next episode without storing this one or learning from it."""
 
     def store_episode(self, number: int, extras: dict[str, torch.Tensor] | None = None) -> int:
         """Move the finished episode into the replay; the number of gradient steps now due."""
@@ -264,8 +278,8 @@ class SACAgent(OffPolicyAgent):
         coordinates tens of them, Half-Cheetah's joint velocities several units)."""
         return self.obs_scale(obs) if self.config.standardize_obs else obs
 
-    def policy_action(self, obs: np.ndarray) -> np.ndarray:
-        action, _ = self.model.actor(self.observation(as_tensor(obs).unsqueeze(0)))
+    def policy_action(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        action, _ = self.model.actor(self.observation(as_tensor(obs).unsqueeze(0)), deterministic)
         return action.squeeze(0).numpy()
 
     def end_episode(self, episode: int) -> dict[str, float]:

@@ -373,14 +373,14 @@ class SLACAgent(OffPolicyAgent):
         self.past_obs.zero_()
         self.past_actions.zero_()
 
-    def policy_action(self, obs: np.ndarray) -> np.ndarray:
+    def policy_action(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         history = flatten_history(self.past_obs.unsqueeze(0), as_tensor(obs).reshape(1, -1),
                                   self.past_actions.unsqueeze(0))
-        action, _ = self.sac.actor(history)
+        action, _ = self.sac.actor(history, deterministic)
         return action.squeeze(0).numpy()
 
-    def record(self, obs, action, reward, next_obs, terminated, truncated, info) -> None:
-        super().record(obs, action, reward, next_obs, terminated, truncated, info)
+    def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> None:
+        super().observe(obs, action, reward, next_obs, terminated, truncated, info)
         # Concatenate then drop the oldest, which also holds for an empty history (K = 1).
         self.past_obs = torch.cat([self.past_obs, as_tensor(obs).reshape(1, -1)])[1:]
         self.past_actions = torch.cat([self.past_actions, as_tensor(action).reshape(1, -1)])[1:]
