@@ -40,7 +40,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import shutil
 import tempfile
 from pathlib import Path
 
@@ -49,21 +48,16 @@ import torch
 
 from lilac.agents.distributions import DiagGaussian
 from lilac.agents.lilac import EpisodeEncoder, LILACAgent, RunningPool, transition_rows
-from lilac.train import RunSpec, Trainer, atomic_write_bytes, with_current_defaults
+from lilac.train import Trainer, atomic_write_bytes, restore_run
 
 
 def load_run(folder: Path, scratch: Path) -> Trainer:
-    """The run's trainer restored from its checkpoint, working on a copy of the folder."""
-    copy = scratch / folder.name
-    shutil.copytree(folder, copy)
-    config = json.loads((copy / "config.json").read_text())
-    if config["algo"] != "lilac":
-        raise SystemExit(f"{folder} is a {config['algo']!r} run; this diagnosis reads LILAC runs")
-    hyper = with_current_defaults(config)["hyperparameters"]
-    spec = RunSpec(env_id=config["env_id"], algo="lilac", seed=config["seed"], total_steps=config["total_steps"],
-                   out=copy, env_kwargs=config["env_kwargs"], overrides=hyper,
-                   progress=False, tensorboard=False)
-    return Trainer(spec, resume=True)
+    """The run's trainer restored from its checkpoint, its folder only read."""
+    trainer = restore_run(folder, scratch)
+    if trainer.config["algo"] != "lilac":
+        trainer.env.close()
+        raise SystemExit(f"{folder} is a {trainer.config['algo']!r} run; this diagnosis reads LILAC runs")
+    return trainer
 
 
 def play(trainer: Trainer, z: torch.Tensor, task_index: int, filter_from: DiagGaussian | None = None) -> float:
@@ -234,11 +228,14 @@ def prior_r2_by_phase(rows: list[dict[str, str]], phases: int) -> list[dict[str,
         if start >= len(rows):
             break
         part = slice(start, start + chunk)
+        # A piecewise-constant schedule can hold the task still for a whole phase: nothing to probe then.
+        moving = task[part][:, np.ptp(task[part], axis=0) > 0]
         result.append({"first_episode": start + 1, "last_episode": min(start + chunk, len(rows)),
                        "mean_return": float(returns[part].mean()),
                        "prior_r2": r2(prior[part], posterior[part]),
-                       "posterior_task_probe_r2": cross_validated_linear_r2(posterior[part], task[part]),
-                       "prior_task_probe_r2": cross_validated_linear_r2(prior[part], task[part])})
+                       "posterior_task_probe_r2": cross_validated_linear_r2(posterior[part], moving)
+                       if moving.size else None,
+                       "prior_task_probe_r2": cross_validated_linear_r2(prior[part], moving) if moving.size else None})
     return result
 
 
@@ -278,7 +275,7 @@ def main() -> None:
               f"{result['prior_r2_carried_state']:.2f}; trilateration {result.get('goal_trilateration_r2', float('nan')):.2f}; "
               f"prior R2 by phase {[round(p['prior_r2'], 2) for p in result['prior_r2_by_phase']]}; "
               f"posterior task probe by phase "
-              f"{[round(p['posterior_task_probe_r2'], 2) for p in result['prior_r2_by_phase']]}"
+              f"{[p['posterior_task_probe_r2'] and round(p['posterior_task_probe_r2'], 2) for p in result['prior_r2_by_phase']]}"
               + (f"; encoder capacity {result['encoder_capacity']}" if "encoder_capacity" in result else ""))
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)

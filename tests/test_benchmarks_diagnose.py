@@ -47,3 +47,12 @@ def test_cross_validated_probe_scores_out_of_fold_predictions():
     assert diagnose_lilac.cross_validated_linear_r2(features, targets) > 0.999
     # Noise it cannot fit in-sample is scored below zero out of fold, as a held-out probe must be.
     assert diagnose_lilac.cross_validated_linear_r2(rng.normal(size=(30, 4)), targets) < 0.0
+
+
+def test_a_phase_whose_task_stands_still_has_no_probe():
+    rows = lifetime_rows(80)
+    for row in rows[:40]:
+        row["task_goal_0"], row["task_goal_1"] = "0.1", "0.1"
+    still, moving = diagnose_lilac.prior_r2_by_phase(rows, 2)
+    assert still["posterior_task_probe_r2"] is None and still["prior_task_probe_r2"] is None
+    assert moving["posterior_task_probe_r2"] is not None

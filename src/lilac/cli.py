@@ -92,7 +92,8 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("run", type=Path, help="a run folder written by `lilac train`")
     evaluate.add_argument("--episodes", type=int, default=10, help="coming episodes to play")
     evaluate.add_argument("--stochastic", action="store_true",
-                          help="sample the policy's actions instead of taking their mean")
+                          help="sample the policy's actions instead of taking their mean (LILAC's latent is "
+                               "the prior's mean or a sample as the run's --act-latent says, either way)")
     evaluate.add_argument("--out", type=Path, default=None, help="CSV of the episodes (default: none)")
     evaluate.add_argument("--video", type=Path, default=None, help="GIF of the first --video-episodes episodes")
     evaluate.add_argument("--video-episodes", type=int, default=1, help="episodes the video shows")
@@ -145,18 +146,16 @@ def _plot(args: argparse.Namespace) -> int:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    from lilac.evaluate import EvaluationSpec, evaluate, summary, write_csv
+    from lilac.evaluate import EvaluationSpec, evaluate, summary
 
-    rows = evaluate(EvaluationSpec(run=args.run, episodes=args.episodes, stochastic=args.stochastic,
+    rows = evaluate(EvaluationSpec(run=args.run, episodes=args.episodes, stochastic=args.stochastic, out=args.out,
                                    video=args.video, video_episodes=args.video_episodes, threads=args.threads))
     for row in rows:
         print(f"episode {row['episode']} (task {row['task_index']}): return {row['return']:.3f}")
     print(summary(rows))
-    if args.out:
-        write_csv(args.out, rows)
-        print(f"wrote {args.out}")
-    if args.video:
-        print(f"wrote {args.video}")
+    for path in (args.out, args.video):
+        if path:
+            print(f"wrote {path}")
     return 0
 
 
@@ -191,7 +190,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"lilac {args.command}: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"lilac {args.command}: interrupted; resume with --resume", file=sys.stderr)
+        advice = "; resume with --resume" if args.command == "train" else ""
+        print(f"lilac {args.command}: interrupted{advice}", file=sys.stderr)
         return 130
     except BrokenPipeError:  # the reader of our output (e.g. `| head`) left early; before OSError, its base
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

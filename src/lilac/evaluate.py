@@ -1,10 +1,12 @@
 """Evaluate a run where its lifetime stopped: the agent plays the episodes that come next, learning nothing.
 
-The run is restored from its last checkpoint into a scratch copy (the run folder is only read), and
-its agent acts as it does in training (LILAC with the prior's latent for each coming episode, its
-LSTM carried forward with each episode's posterior; SLAC with its history of the episode) but with
-the policy's mean action unless ``stochastic``. No episode is stored, no statistic updated, no
-gradient step taken, so the same checkpoint gives the same evaluation every time.
+The run is restored from its last checkpoint (its folder is only read), and its agent acts as in
+training: LILAC with the prior's latent for each coming episode (the mean or a sample, as its
+``act_latent`` says) and its LSTM carried forward with each episode's posterior, SLAC with its
+history of the episode. Actions are the policy's mean unless ``stochastic``. No episode is stored,
+no gradient step taken and no running statistic updated (so LILAC encodes each episode with the
+checkpoint's input scales, where a continued run would first add the episode to them): the same
+checkpoint gives the same evaluation every time.
 
     lilac evaluate runs/sawyer-lilac-s0 --episodes 20 --out eval.csv --video eval.gif
 """
@@ -13,7 +15,7 @@ from __future__ import annotations
 
 import csv
 import io
-import shutil
+import math
 import statistics
 import tempfile
 from dataclasses import dataclass
@@ -23,21 +25,16 @@ from typing import Any
 import numpy as np
 
 from lilac.train import (
-    CHECKPOINT_NAME,
-    RunError,
-    RunSpec,
-    Trainer,
     atomic_write_bytes,
     make_env,
     matmul_precision,
     play_episode,
-    read_config,
+    restore_run,
     task_columns,
-    with_current_defaults,
 )
 
-#: What a run folder must hold to be evaluated.
-RUN_FILES = ("config.json", CHECKPOINT_NAME, "episodes.csv")
+#: GIF viewers slow frames shorter than 20 ms down to 100 ms; faster renders are subsampled to this rate.
+MAX_GIF_FPS = 50
 
 
 @dataclass
@@ -47,70 +44,73 @@ class EvaluationSpec:
     run: Path
     episodes: int = 10
     stochastic: bool = False
+    #: A CSV of the evaluated episodes (None: none).
+    out: Path | None = None
     #: A GIF of the first ``video_episodes`` episodes (None: no video).
     video: Path | None = None
     video_episodes: int = 1
     threads: int = 1
 
 
+def _positive_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 1
+
+
+def _check_output(path: Path | None, run: Path, what: str, suffix: str) -> None:
+    if path is None:
+        return
+    if Path(path).is_dir():
+        raise ValueError(f"the {what} {str(path)!r} is a folder; give a file name")
+    if Path(path).suffix.lower() != suffix:
+        raise ValueError(f"the {what} is written as {suffix[1:].upper()}: its name must end in {suffix}, "
+                         f"got {str(path)!r}")
+    if Path(path).resolve().is_relative_to(Path(run).resolve()):
+        raise ValueError(f"the {what} {str(path)!r} is inside the run folder {str(run)!r}, which evaluation "
+                         f"only reads; write it elsewhere")
+
+
 def validate(spec: EvaluationSpec) -> None:
-    if not isinstance(spec.episodes, int) or spec.episodes < 1:
+    """Refuse what cannot be evaluated or written before anything is played."""
+    if not _positive_int(spec.episodes):
         raise ValueError(f"episodes must be a positive integer, got {spec.episodes!r}")
-    if not isinstance(spec.video_episodes, int) or not 1 <= spec.video_episodes <= spec.episodes:
+    if spec.video is not None and not (_positive_int(spec.video_episodes) and spec.video_episodes <= spec.episodes):
         raise ValueError(f"video episodes must be an integer from 1 to the {spec.episodes} episodes evaluated, "
                          f"got {spec.video_episodes!r}")
-    if spec.video is not None and Path(spec.video).suffix.lower() != ".gif":
-        raise ValueError(f"the video is written as a GIF: its name must end in .gif, got {str(spec.video)!r}")
-    missing = [name for name in RUN_FILES if not (Path(spec.run) / name).is_file()]
-    if missing:
-        raise RunError(f"{spec.run} is not a run folder with a checkpoint (missing {', '.join(missing)}); "
-                       f"evaluate a folder written by `lilac train` after its first checkpoint")
-
-
-def restore(run: Path, scratch: Path, threads: int) -> Trainer:
-    """The run's trainer, restored from its checkpoint in a copy of its files under ``scratch``."""
-    copy = scratch / "run"
-    copy.mkdir()
-    for name in RUN_FILES:
-        shutil.copy2(run / name, copy / name)
-    config = read_config(copy / "config.json")
-    spec = RunSpec(env_id=config["env_id"], algo=config["algo"], seed=config["seed"],
-                   total_steps=config["total_steps"], out=copy, env_kwargs=config["env_kwargs"],
-                   overrides=with_current_defaults(config)["hyperparameters"], threads=threads,
-                   progress=False, tensorboard=False)
-    return Trainer(spec, resume=True)
+    _check_output(spec.out, spec.run, "episode table", ".csv")
+    _check_output(spec.video, spec.run, "video", ".gif")
 
 
 def evaluate(spec: EvaluationSpec) -> list[dict[str, Any]]:
     """One row per evaluated episode: its number in the lifetime, its task, return and length (and,
-    for LILAC, the latent means it acted with and inferred). Writes the video if asked for."""
+    for LILAC, the latent means it acted with and inferred); writes the table and video if asked."""
     validate(spec)
+    rows, frames = [], []
     with tempfile.TemporaryDirectory() as scratch:
-        trainer = restore(Path(spec.run), Path(scratch), spec.threads)
-        lifetime = trainer.env.unwrapped.lifetime_state()
-        trainer.env.close()
-        # A fresh environment, rendering if asked, continues the restored lifetime.
-        env = make_env(trainer.config, render_mode="rgb_array" if spec.video else None)
-        env.reset(seed=trainer.config["seed"])
-        env.unwrapped.restore_lifetime_state(lifetime)
+        trainer = restore_run(Path(spec.run), Path(scratch), spec.threads)
+        env = trainer.env
+        if spec.video:
+            # Rendering is fixed when an environment is made: a rendering twin continues the lifetime.
+            lifetime = env.unwrapped.lifetime_state()
+            env.close()
+            env = make_env(trainer.config, render_mode="rgb_array")
+            env.reset(seed=trainer.config["seed"])
+            env.unwrapped.restore_lifetime_state(lifetime)
         agent, obs, info, needs_reset = trainer.agent, trainer.obs, trainer.info, trainer.needs_reset
-        rows, frames = [], []
         try:
             with matmul_precision(trainer.matmul_precision):
                 for k in range(spec.episodes):
-                    if needs_reset:
-                        obs, info = env.reset()
-                    task, task_index = info["task"], info["task_index"]
-                    agent.begin_episode(obs, info)
-                    played = play_episode(env, obs, lambda o: agent.evaluation_action(o, not spec.stochastic),
-                                          agent.observe, frames if spec.video and k < spec.video_episodes else None)
+                    played = play_episode(env, agent, obs, info, needs_reset,
+                                          lambda o: agent.evaluation_action(o, not spec.stochastic), agent.observe,
+                                          frames if spec.video and k < spec.video_episodes else None)
                     agent.end_evaluation_episode()
                     obs, info, needs_reset = played.obs, played.info, played.needs_reset
-                    rows.append({"episode": trainer.episode + k + 1, "task_index": task_index,
+                    rows.append({"episode": trainer.episode + k + 1, "task_index": played.task_index,
                                  "return": played.episode_return, "length": played.length,
-                                 **task_columns(task), **agent.episode_log()})
+                                 **task_columns(played.task), **agent.episode_log()})
         finally:
             env.close()
+    if spec.out:
+        write_csv(Path(spec.out), rows)
     if spec.video:
         write_gif(Path(spec.video), frames, env.metadata.get("render_fps", 20))
     return rows
@@ -119,10 +119,11 @@ def evaluate(spec: EvaluationSpec) -> list[dict[str, Any]]:
 def write_gif(path: Path, frames: list[np.ndarray], fps: float) -> None:
     from PIL import Image
 
-    images = [Image.fromarray(np.asarray(frame, dtype=np.uint8)) for frame in frames]
+    every = max(1, math.ceil(fps / MAX_GIF_FPS))
+    images = [Image.fromarray(np.asarray(frame, dtype=np.uint8)) for frame in frames[::every]]
     buffer = io.BytesIO()
-    images[0].save(buffer, format="GIF", save_all=True, append_images=images[1:], duration=round(1000 / fps),
-                   loop=0)
+    images[0].save(buffer, format="GIF", save_all=True, append_images=images[1:],
+                   duration=round(1000 * every / fps), loop=0)
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(path, buffer.getvalue())
 
@@ -138,7 +139,6 @@ def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
 
 def summary(rows: list[dict[str, Any]]) -> str:
     returns = [row["return"] for row in rows]
-    spread = statistics.pstdev(returns) if len(returns) > 1 else 0.0
     return (f"episodes {rows[0]['episode']}-{rows[-1]['episode']} of the lifetime: "
-            f"mean return {statistics.fmean(returns):.3f} (std {spread:.3f}, min {min(returns):.3f}, "
-            f"max {max(returns):.3f})")
+            f"mean return {statistics.fmean(returns):.3f} (std {statistics.pstdev(returns):.3f}, "
+            f"min {min(returns):.3f}, max {max(returns):.3f})")

@@ -30,6 +30,7 @@ import math
 import os
 import platform
 import random
+import shutil
 import sys
 import time
 from collections.abc import Callable, Iterator, Mapping
@@ -370,6 +371,8 @@ def parameters_finite(optimizer: torch.optim.Optimizer) -> bool:
 class PlayedEpisode:
     """An episode (an Open World segment) as played, and where the environment stands after it."""
 
+    task: Mapping[str, np.ndarray]
+    task_index: int
     episode_return: float
     length: int
     obs: np.ndarray
@@ -377,10 +380,16 @@ class PlayedEpisode:
     needs_reset: bool
 
 
-def play_episode(env: gym.Env, obs: np.ndarray, act: Callable[[np.ndarray], np.ndarray],
-                 observe: Callable[..., None], frames: list[np.ndarray] | None = None) -> PlayedEpisode:
-    """Step ``env`` from ``obs`` with ``act`` until the episode ends, handing each transition to
-    ``observe``; with ``frames``, every rendered state is appended to it, the last one included."""
+def play_episode(env: gym.Env, agent: Any, obs: np.ndarray, info: dict[str, Any], needs_reset: bool,
+                 act: Callable[[np.ndarray], np.ndarray], observe: Callable[..., None],
+                 frames: list[np.ndarray] | None = None) -> PlayedEpisode:
+    """The lifetime's next episode: reset ``env`` if the last one ended (a never-ending world goes on from
+    ``obs``), begin ``agent``'s episode, then step with ``act`` until it ends, handing each transition
+    to ``observe``. With ``frames``, each rendered state is appended to it."""
+    if needs_reset:
+        obs, info = env.reset()
+    task, task_index = info["task"], info["task_index"]
+    agent.begin_episode(obs, info)
     episode_return, length = 0.0, 0
     while True:
         if frames is not None:
@@ -394,9 +403,31 @@ def play_episode(env: gym.Env, obs: np.ndarray, act: Callable[[np.ndarray], np.n
         # A never-ending world ends an episode where its next segment starts, with no reset.
         if terminated or truncated or info.get("segment_start"):
             break
-    if frames is not None:
+    needs_reset = bool(terminated or truncated)
+    if frames is not None and needs_reset:  # otherwise the next segment's first frame shows it
         frames.append(env.render())
-    return PlayedEpisode(episode_return, length, obs, info, needs_reset=bool(terminated or truncated))
+    return PlayedEpisode(task, task_index, episode_return, length, obs, info, needs_reset)
+
+
+def restore_run(folder: Path, scratch: Path, threads: int = 1) -> Trainer:
+    """A run's trainer restored from its last checkpoint without touching its folder: its config and log
+    are copied under ``scratch`` (a resume rewinds the log) and its checkpoint is read in place."""
+    folder = Path(folder)
+    missing = [name for name in ("config.json", CHECKPOINT_NAME, "episodes.csv") if not (folder / name).is_file()]
+    if missing:
+        raise RunError(f"{folder} is not a run folder with a checkpoint (missing {', '.join(missing)}); "
+                       f"pass a folder written by `lilac train` after its first checkpoint")
+    copy = Path(scratch) / folder.name
+    copy.mkdir(parents=True)
+    shutil.copy2(folder / "config.json", copy / "config.json")
+    shutil.copy2(folder / "episodes.csv", copy / "episodes.csv")
+    (copy / CHECKPOINT_NAME).symlink_to((folder / CHECKPOINT_NAME).resolve())
+    config = read_config(copy / "config.json")
+    spec = RunSpec(env_id=config["env_id"], algo=config["algo"], seed=config["seed"],
+                   total_steps=config["total_steps"], out=copy, env_kwargs=config["env_kwargs"],
+                   overrides=with_current_defaults(config)["hyperparameters"], threads=threads,
+                   progress=False, tensorboard=False)
+    return Trainer(spec, resume=True)
 
 
 class Trainer:
@@ -484,11 +515,8 @@ class Trainer:
             return self._play_and_learn()
 
     def _play_and_learn(self) -> dict[str, Any]:
-        if self.needs_reset:
-            self.obs, self.info = self.env.reset()
-        task, task_index = self.info["task"], self.info["task_index"]
-        self.agent.begin_episode(self.obs, self.info)
-        played = play_episode(self.env, self.obs, self.agent.act, self.agent.record)
+        played = play_episode(self.env, self.agent, self.obs, self.info, self.needs_reset, self.agent.act,
+                              self.agent.record)
         self.obs, self.info, self.needs_reset = played.obs, played.info, played.needs_reset
         self.episode += 1
         self.env_steps += played.length
@@ -502,7 +530,7 @@ class Trainer:
                 f"non-finite {', '.join(bad)} after episode {self.episode}; stopping. The last good checkpoint "
                 f"is kept at {self.out / CHECKPOINT_NAME}")
         row = {"episode": self.episode, "env_steps": self.env_steps, "return": played.episode_return,
-               "length": played.length, "task_index": task_index, **task_columns(task), **self.agent.episode_log()}
+               "length": played.length, "task_index": played.task_index, **task_columns(played.task), **self.agent.episode_log()}
         return {"row": row, "metrics": metrics}
 
     def run(self) -> Path:

@@ -342,7 +342,8 @@ class LILACAgent(OffPolicyAgent):
         action, _ = self.sac.actor(torch.cat([state, self.z_act], dim=-1), deterministic)
         return action.squeeze(0).numpy()
 
-    def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> None:
+    def observe(self, obs: np.ndarray, action: np.ndarray, reward: float, next_obs: np.ndarray,
+                terminated: bool, truncated: bool, info: dict[str, Any]) -> None:
         super().observe(obs, action, reward, next_obs, terminated, truncated, info)
         if self.config.filter_within_episode:
             self.filter_latent(obs, action, reward, next_obs)

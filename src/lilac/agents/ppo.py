@@ -310,10 +310,13 @@ class PPOAgent:
         without adding to them."""
         with torch.no_grad():
             mean = self.model.actor(as_tensor(self.obs_normalizer(obs, update=False)))
-            action = mean if deterministic else mean + self.model.log_std.exp() * torch.randn(mean.shape)
+            action = mean
+            if not deterministic:
+                action = mean + self.model.log_std.exp() * torch.randn(mean.shape, generator=self.generator)
         return np.clip(action.numpy(), self.action_low, self.action_high)
 
-    def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> None:
+    def observe(self, obs: np.ndarray, action: np.ndarray, reward: float, next_obs: np.ndarray,
+                terminated: bool, truncated: bool, info: dict[str, Any]) -> None:
         """Nothing: PPO's policy reads only the current observation."""
 
     def end_evaluation_episode(self) -> None:

@@ -219,7 +219,8 @@ class OffPolicyAgent:
         self.observe(obs, action, reward, next_obs, terminated, truncated, info)
         self.env_steps += 1
 
-    def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> None:
+    def observe(self, obs: np.ndarray, action: np.ndarray, reward: float, next_obs: np.ndarray,
+                terminated: bool, truncated: bool, info: dict[str, Any]) -> None:
         """What acting in the rest of the episode needs of a step (the episode so far); all that an
         evaluation, which learns nothing, does with it."""
         # Only termination is stored: a truncated episode's last state still bootstraps.

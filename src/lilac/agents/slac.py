@@ -379,7 +379,8 @@ class SLACAgent(OffPolicyAgent):
         action, _ = self.sac.actor(history, deterministic)
         return action.squeeze(0).numpy()
 
-    def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> None:
+    def observe(self, obs: np.ndarray, action: np.ndarray, reward: float, next_obs: np.ndarray,
+                terminated: bool, truncated: bool, info: dict[str, Any]) -> None:
         super().observe(obs, action, reward, next_obs, terminated, truncated, info)
         # Concatenate then drop the oldest, which also holds for an empty history (K = 1).
         self.past_obs = torch.cat([self.past_obs, as_tensor(obs).reshape(1, -1)])[1:]
