@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# The main job (`make run`): LILAC beside SAC on PointReach, one core each, then their learning curves.
+# The main job (`make run`): LILAC beside SAC on PointReach, one core each, then their learning curves
+# and a look at the trained LILAC on the goals that come next.
 # Re-running resumes the runs where they stopped.
 set -euo pipefail
 BIN=${BIN:-.venv/bin}
@@ -27,3 +28,6 @@ sac=$!
 train lilac --rl-episodes 32
 wait "$sac"
 "$BIN/lilac" plot "$DIR" -o "$DIR/learning_curves.png"
+# The trained LILAC on the goals that come next, its policy's mean actions, learning nothing.
+"$BIN/lilac" evaluate "$DIR/lilac" --episodes 10 --out "$DIR/lilac-evaluation.csv" --video "$DIR/lilac-evaluation.gif" \
+  --video-episodes 3
