@@ -417,7 +417,7 @@ def restore_run(folder: Path, scratch: Path, threads: int = 1) -> Trainer:
     if missing:
         raise RunError(f"{folder} is not a run folder with a checkpoint (missing {', '.join(missing)}); "
                        f"pass a folder written by `lilac train` after its first checkpoint")
-    copy = Path(scratch) / folder.name
+    copy = Path(scratch) / "run"   # not the folder's own name, which is empty for "."
     copy.mkdir(parents=True)
     shutil.copy2(folder / "config.json", copy / "config.json")
     shutil.copy2(folder / "episodes.csv", copy / "episodes.csv")
