@@ -373,7 +373,8 @@ class LILACAgent(OffPolicyAgent):
         return metrics.means()
 
     def end_evaluation_episode(self) -> None:
-        """The episode's posterior feeds the prior of the next, as in training; nothing is stored."""
+        """The episode's posterior feeds the prior of the next, as in training; nothing is stored, and
+        the input scales it is encoded with stay as they are (training first adds the episode to them)."""
         self.infer_episode()
 
     def infer_episode(self, update_scales: bool = False) -> DiagGaussian:
