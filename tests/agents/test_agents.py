@@ -291,3 +291,16 @@ def test_prior_rl_latent_is_the_prediction_from_the_previous_posterior_means():
             torch.testing.assert_close(latents[w * span + j], prediction.mean[0, 0])
     # Neither the window's first episode nor the burn-in one is drawn for J_Q.
     assert eligible.tolist() == [0, 0, 1, 1] * windows
+
+
+def test_metric_accumulator_means_each_metric_over_the_steps():
+    from lilac.agents.sac import MetricAccumulator
+
+    metrics = MetricAccumulator()
+    assert metrics.means() == {}
+    loss = torch.tensor(2.0, requires_grad=True)
+    for step in range(4):
+        metrics.add({"loss": loss * step, "alpha": torch.tensor(0.5 + step)})
+    assert metrics.means() == pytest.approx({"loss": 3.0, "alpha": 2.0})
+    with pytest.raises(ValueError, match="differ"):
+        metrics.add({"alpha": torch.tensor(1.0), "loss": torch.tensor(1.0)})

@@ -80,18 +80,22 @@ class TanhGaussianActor(nn.Module):
         self.net = mlp(obs_dim, hidden, 2 * action_dim)
         self.register_buffer("action_scale", (action_high - action_low) / 2.0)
         self.register_buffer("action_bias", (action_high + action_low) / 2.0)
+        # The log-density terms that depend on neither the state nor the noise, summed over actions:
+        # the Gaussian's normaliser, the 2 log 2 of each tanh Jacobian (below) and the box's scale.
+        # Derived from action_scale, so not saved with it.
+        offset = (0.5 * math.log(2 * math.pi) + 2.0 * math.log(2.0)) * action_dim + torch.log(self.action_scale).sum()
+        self.register_buffer("log_prob_offset", offset, persistent=False)
 
     def forward(self, obs: torch.Tensor, deterministic: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
         """-> (action in the box, log pi(action | obs))."""
         mean, log_std = self.net(obs).chunk(2, dim=-1)
         log_std = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
-        std = log_std.exp()
         noise = torch.zeros_like(mean) if deterministic else torch.randn_like(mean)
-        pre_tanh = mean + std * noise
-        # log N(pre_tanh; mean, std) minus log|d tanh/du| = 2 (log 2 - u - softplus(-2u)), stable for large |u|.
-        log_prob = (-0.5 * noise.pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
-        log_prob = log_prob - (2.0 * (math.log(2.0) - pre_tanh - F.softplus(-2.0 * pre_tanh))).sum(-1)
-        log_prob = log_prob - torch.log(self.action_scale).sum()
+        pre_tanh = torch.addcmul(mean, log_std.exp(), noise)
+        # log N(pre_tanh; mean, std) - log|d tanh/du|, with log|d tanh/du| = 2 (log 2 - u - softplus(-2u)),
+        # which stays finite for large |u|; the constant terms are in log_prob_offset.
+        per_action = 2.0 * (pre_tanh + F.softplus(-2.0 * pre_tanh)) - 0.5 * noise.square() - log_std
+        log_prob = per_action.sum(-1) - self.log_prob_offset
         return torch.tanh(pre_tanh) * self.action_scale + self.action_bias, log_prob
 
 

@@ -21,6 +21,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch
+from torch.nn import functional as F
 
 from lilac.agents.config import MATMUL_PRECISION_HELP, check_fields, check_matmul_precision, hp
 from lilac.agents.networks import TanhGaussianActor, TwinQ, polyak_update
@@ -132,7 +133,8 @@ class SoftActorCritic(torch.nn.Module):
             next_q = self.target_critic(next_critic_obs, next_action).min(dim=0).values
             target = reward + self.gamma * (1.0 - terminated) * (next_q - alpha * next_log_prob)
         q = self.critic(critic_grad_obs, action)
-        critic_loss = 0.5 * (q - target.unsqueeze(0)).pow(2).mean(dim=1).sum()
+        # Each critic's mean of 0.5 (Q - target)^2, summed over the critics: one fused loss operation.
+        critic_loss = 0.5 * q.shape[0] * F.mse_loss(q, target.expand_as(q))
         new_action, log_prob = self.actor(obs)
         q_new = self.critic(critic_obs, new_action, detach_params=True).min(dim=0).values
         actor_loss = (alpha * log_prob - q_new).mean()
@@ -156,24 +158,29 @@ def make_adam(groups: list[dict[str, Any]]) -> torch.optim.Adam:
 
 
 class MetricAccumulator:
-    """Sums losses as tensors and reads them once per episode: no host sync per gradient step."""
+    """Sums losses as tensors and reads them once per episode: no host sync per gradient step, and
+    two operations per step (stack, add) whatever the number of metrics."""
 
     def __init__(self):
-        self.sums: dict[str, torch.Tensor] = {}
+        self.names: list[str] = []
+        self.sums: torch.Tensor | None = None
         self.count = 0
 
     def add(self, values: dict[str, torch.Tensor]) -> None:
-        for name, value in values.items():
-            value = value.detach()
-            self.sums[name] = self.sums[name] + value if name in self.sums else value.clone()
+        with torch.no_grad():
+            stacked = torch.stack(list(values.values()))
+        if self.sums is None:
+            self.names, self.sums = list(values), stacked
+        elif list(values) != self.names:
+            raise ValueError(f"metrics {list(values)} differ from the accumulated {self.names}")
+        else:
+            self.sums += stacked
         self.count += 1
 
     def means(self) -> dict[str, float]:
         if not self.count:
             return {}
-        names = list(self.sums)
-        stacked = torch.stack([self.sums[n].float() for n in names]) / self.count
-        return dict(zip(names, stacked.tolist()))
+        return dict(zip(self.names, (self.sums.double() / self.count).tolist()))
 
 
 def updates_due(config: SACConfig, env_steps: int, episode_steps: int, debt: float) -> tuple[int, float]:
