@@ -85,7 +85,7 @@ def test_prior_predicts_the_coming_goal(tmp_path):
 
 #: The returns check: 25-step episodes, 400 of them, 2x64 networks, every method on standardised
 #: observations and LILAC's RL batch from 32 episodes drawn over the replay (the options of its
-#: best measured configuration, README), its latent model otherwise as in the Appendix B preset.
+#: best measured configuration, docs/experiments.md), its latent model otherwise as in the Appendix B preset.
 RETURNS_COMMON = {"hidden": [64, 64], "batch_size": 128, "random_steps": 1000, "learning_starts": 1000,
                   "standardize_obs": True}
 RETURNS_STEPS, FINAL_EPISODES = 10_000, 80

@@ -18,7 +18,7 @@ Parts and the choices where the paper is silent:
   episode), then a head to a diagonal Gaussian: linear by default, an MLP with
   ``encoder_pool_hidden`` (a DeepSets encoder, strictly more expressive: inferring a reaching goal
   from (s, r) pairs is a trilateration whose coefficients are episode means, which a linear map of
-  mean features fits only in part; the README gives the measurements and why the default stays
+  mean features fits only in part; docs/experiments.md gives the measurements and why the default stays
   linear). The mean makes the posterior invariant to the order of transitions, which suits a task
   that is fixed within an episode, and lets an update encode ``context_steps`` transitions drawn
   from each episode rather than all of them. ``encoder_pool="attention"`` keeps both properties
@@ -38,8 +38,8 @@ Parts and the choices where the paper is silent:
   update does not grow with the number of episodes lived. With ``prior_burn_in`` B, a window is B
   episodes longer and only its last ``window_length`` predictions are scored: the stored state was
   computed by older weights from older posteriors, and a prior trained only from such states
-  predicts well from them and poorly from the state it carries while acting (measured in the
-  README); B steps of the current LSTM rewrite the state first (R2D2's burn-in). J_dec and J_KL
+  predicts well from them and poorly from the state it carries while acting (measured in
+  docs/experiments.md); B steps of the current LSTM rewrite the state first (R2D2's burn-in). J_dec and J_KL
   are both per transition (the KL of an episode divided by its length), keeping the ELBO's
   relative weighting and the scale of J_Q.
 - beta1 weighs the critic's gradient into the encoder, beta2 the KL's gradient into the encoder
@@ -53,7 +53,7 @@ Parts and the choices where the paper is silent:
   episode itself can carry hindsight (where this episode's hand went, not only where the goal was),
   which a critic can fit returns with and which the policy never has while acting; the prior's
   latent is formed before the episode. The latent is data to J_Q, so beta1 has no effect then.
-- Two options, off by default, from the README's Sawyer ablations: ``standardize_obs`` (SAC's option) gives the
+- Two options, off by default, from the Sawyer ablations (docs/experiments.md): ``standardize_obs`` (SAC's option) gives the
   actor and critic observations in units of their running spread (the state then weighs like the
   latent in the networks' first layer), and ``rl_episodes`` N draws J_Q's, J_pi's and J_dec's batch
   from N episodes drawn uniformly from the replay instead of from the windows.

@@ -150,7 +150,8 @@ def make_adam(groups: list[dict[str, Any]]) -> torch.optim.Adam:
     """One Adam over several parameter groups, groups sharing a learning rate merged.
 
     The fused implementation updates each tensor in one kernel; on this project's CPU a whole 2x256
-    SAC update runs about 1.15x faster with it than with the foreach one (README, Update throughput)."""
+    SAC update runs about 1.15x faster with it than with the foreach one (docs/experiments.md, "Where an
+    update's time goes")."""
     merged: dict[float, list[torch.Tensor]] = {}
     for group in groups:
         merged.setdefault(float(group["lr"]), []).extend(group["params"])

@@ -52,7 +52,7 @@ Choices where the sources leave room:
   steps). On stationary Sawyer (seed 0, first 12k steps) the raw model's reward prediction kept a
   scale of about 2 cm of distance (reward NLL -1.8 to -2.3 nats), the standardised one 0.3-0.7 cm
   (-3.5 to -4.4), and the returns with raw observations fell from -18 to -30 after 9k steps while
-  the standardised ones held at -10 to -14 (both degrade later; the README has the runs). Fixed rather than running
+  the standardised ones held at -10 to -14 (both degrade later; docs/experiments.md has the runs). Fixed rather than running
   statistics, so that the model's inputs never shift under it. The actor's history stays raw, as
   SAC's observation is.
 - Pre-training. The original pre-trains its pixel model for 100k steps. Within a ~100k-step
@@ -67,9 +67,9 @@ Choices where the sources leave room:
   thousands of reconstructed dimensions outweigh the KL whatever the spread; a state of a few
   dimensions does not (Sawyer: 3), and with a learned spread (``decoder_std`` = 0, this module's
   default before the field existed) the ELBO settled on a latent that resolved the state to about a
-  third of its spread, and SLAC slid on stationary Sawyer as its policy sharpened (the README has
+  third of its spread, and SLAC slid on stationary Sawyer as its policy sharpened (docs/experiments.md has
   the runs of both).
-- Three departures, off by default, for finding why SLAC slid on stationary Sawyer (the README has
+- Three departures, off by default, for finding why SLAC slid on stationary Sawyer (docs/experiments.md has
   the runs): ``model_update_every`` N updates the model on every N-th gradient step only once RL
   runs, ``critic_latent="mean"`` gives the critics the filter run on means instead of samples, and
   ``actor_history`` H < K shortens the actor's history (H = 1: the current observation alone, as
