@@ -36,6 +36,7 @@ def test_config_help_and_unknown_environment(capsys):
     (["train", "lilac/PointReach-v0", "--algo", "sac", "--latent-dim", "4"], "does not apply"),
     (["train", "lilac/PointReach-v0", "--gamma", "high"], "expects float"),
     (["train", "lilac/PointReach-v0", "--env-kwargs", '{"rate": -1}'], "rate"),
+    (["train", "lilac/PointReach-v0", "--env-kwargs", '{"schedule": {"kind": "walk"}}'], "schedule kind must be one of"),
     (["train", "lilac/PointReach-v0", "--hidden", "5"], "hidden must be a non-empty list"),
     (["train", "lilac/PointReach-v0", "--hidden", "[0]"], "hidden must be a non-empty list"),
     (["train", "lilac/PointReach-v0", "--batch-size", "0"], "batch_size must be a positive"),
@@ -84,3 +85,20 @@ def test_console_script_runs():
 
 def test_parser_builds():
     assert build_parser().prog == "lilac"
+
+
+def test_a_schedule_spec_from_the_command_line_drives_the_run_and_is_saved(tmp_path):
+    import csv
+    import json
+
+    out = tmp_path / "run"
+    spec = {"kind": "markov_jumps", "modes": [{"goal": [0.1, 0.0, 0.2]}, {"goal": [-0.1, 0.0, 0.2]}],
+            "stay_probability": 0.5}
+    args = [a if a != '{"episode_steps": 10}' else json.dumps({"episode_steps": 10, "schedule": spec}) for a in TINY]
+    assert main(["train", "lilac/PointReach-v0", "--algo", "sac", "--total-steps", "200", "--out", str(out), *args]) == 0
+    assert json.loads((out / "config.json").read_text())["env_kwargs"]["schedule"] == spec
+    with open(out / "episodes.csv", newline="") as handle:
+        goals = [float(row["task_goal_0"]) for row in csv.DictReader(handle)]
+    assert len(goals) == 20 and set(goals) == {0.1, -0.1}
+    assert main(["train", "lilac/PointReach-v0", "--algo", "sac", "--total-steps", "220", "--out", str(out),
+                 "--resume", "--no-progress", "--no-tensorboard"]) == 0

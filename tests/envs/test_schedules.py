@@ -4,7 +4,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from lilac.envs.schedules import GaussianRandomWalk, MarkovJumps, check_rate
+from lilac.envs.schedules import ConstantSchedule, GaussianRandomWalk, MarkovJumps, check_rate
 
 
 def walk(**kwargs):
@@ -119,3 +119,54 @@ def test_check_rate():
     assert check_rate(0) == 0.0
     with pytest.raises(ValueError, match="rate"):
         check_rate(-1)
+
+
+JUMPS_SPEC = {"kind": "markov_jumps", "modes": [{"goal": [0.1, 0.0, 0.2]}, {"goal": [-0.1, 0.0, 0.2]},
+                                                 {"goal": [0.0, 0.1, 0.2]}], "stay_probability": 0.7}
+WALK_SPEC = {"kind": "random_walk", "initial": {"goal": [0.0, 0.0, 0.2]}, "step_std": {"goal": [0.02, 0.02, 0.0]},
+             "low": {"goal": [-0.1, -0.1, 0.19]}, "high": {"goal": [0.1, 0.1, 0.21]}}
+
+
+@pytest.mark.parametrize("spec,built", [
+    (JUMPS_SPEC, lambda: MarkovJumps(JUMPS_SPEC["modes"], stay_probability=0.7)),
+    (WALK_SPEC, lambda: GaussianRandomWalk(WALK_SPEC["initial"], WALK_SPEC["step_std"], WALK_SPEC["low"],
+                                           WALK_SPEC["high"])),
+    ({"kind": "constant", "values": {"goal": [0.05, 0.0, 0.2]}},
+     lambda: ConstantSchedule({"goal": [0.05, 0.0, 0.2]})),
+])
+def test_a_spec_gives_the_schedule_its_class_gives(spec, built):
+    env = gym.make("lilac/PointReach-v0", schedule=spec)
+    reference = built()
+    _, info = env.reset(seed=4)
+    reference.reseed(env.unwrapped.lifetime.seed)
+    goals = []
+    for index in range(1, 41):
+        assert info["task_index"] == index
+        np.testing.assert_array_equal(info["task"]["goal"], reference.task(index)["goal"])
+        goals.append(info["task"]["goal"])
+        _, info = env.reset()
+    moved = len({tuple(g) for g in goals})
+    assert moved == 1 if spec["kind"] == "constant" else moved > 1
+
+
+def test_a_spec_in_the_open_world_starts_at_segment_zero():
+    spec = {"kind": "markov_jumps", "modes": [{"wind": [0.0, 0.0], "action_scale": 0.2},
+                                              {"wind": [0.02, 0.0], "action_scale": 0.1}]}
+    env = gym.make("lilac/OpenWorld-v0", schedule=spec)
+    _, info = env.reset(seed=0)
+    assert info["task_index"] == 0 and info["task"]["action_scale"] == 0.2
+
+
+@pytest.mark.parametrize("spec,message", [
+    ({"kind": "walk"}, "schedule kind must be one of ['constant', 'markov_jumps', 'random_walk'], got 'walk'"),
+    ({"modes": []}, "got None"),
+    ({**JUMPS_SPEC, "stay": 0.5}, "got unknown ['stay']"),
+    ({"kind": "random_walk", "initial": {"goal": [0, 0, 0.2]}}, "missing 3 required"),
+    ({"kind": "constant"}, "needs 'values'"),
+    ({"kind": "markov_jumps", "modes": [{"g": [0.0]}, {"g": [1.0]}]}, "must yield the task parameters ['goal']"),
+    ({**JUMPS_SPEC, "stay_probability": 1.5}, "stay_probability must lie in [0, 1]"),
+])
+def test_a_bad_spec_is_refused_when_the_environment_is_made(spec, message):
+    with pytest.raises(ValueError) as error:
+        gym.make("lilac/PointReach-v0", schedule=spec)
+    assert message in str(error.value)

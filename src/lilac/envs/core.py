@@ -22,7 +22,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from lilac.envs.schedules import Schedule, Task
+from lilac.envs.schedules import Schedule, Task, schedule_from_spec
 
 #: Option keys that ``reset(options=...)`` accepts.
 RESET_OPTIONS = ("task_index",)
@@ -78,7 +78,10 @@ def check_positive_int(value: Any, name: str) -> int:
     return int(value)
 
 
-def check_schedule(schedule: Any) -> Schedule:
+def check_schedule(schedule: Any, first_index: int = 1) -> Schedule:
+    """A schedule object as it is, or one built from a mapping spec (``schedule_from_spec``)."""
+    if isinstance(schedule, Mapping):
+        return schedule_from_spec(schedule, first_index)
     if not (callable(getattr(schedule, "task", None)) and callable(getattr(schedule, "reseed", None))):
         raise ValueError(f"schedule must have task(index) and reseed(seed) methods "
                          f"(see lilac.envs.schedules), got {schedule!r}")
@@ -90,7 +93,11 @@ class TaskLifetime:
 
     def __init__(self, spec: TaskSpec, schedule: Schedule, first_index: int):
         self.spec = spec
-        self.schedule = check_schedule(schedule)
+        self.schedule = check_schedule(schedule, first_index)
+        if isinstance(schedule, Mapping):
+            # A spec's wrong parameter names or shapes surface when the environment is made, named by
+            # the spec, rather than at its first reset.
+            self.spec.validate(self.schedule.task(first_index), f"schedule {dict(schedule)}")
         self.first_index = first_index
         self.seed: int | None = None
         self.index: int | None = None

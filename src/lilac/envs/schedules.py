@@ -132,6 +132,12 @@ class GaussianRandomWalk:
     def reseed(self, seed: int) -> None:
         self._path.reseed(seed)
 
+    def __repr__(self) -> str:
+        def plain(values):
+            return {n: np.asarray(v).tolist() for n, v in values.items()}
+        return (f"GaussianRandomWalk(initial={plain(self.initial)}, step_std={plain(self.step_std)}, "
+                f"low={plain(self.low)}, high={plain(self.high)})")
+
     def _start(self, rng: np.random.Generator) -> np.ndarray:
         return np.concatenate([self.initial[n].ravel() for n in self.names])
 
@@ -182,6 +188,10 @@ class MarkovJumps:
     def reseed(self, seed: int) -> None:
         self._path.reseed(seed)
 
+    def __repr__(self) -> str:
+        modes = [{n: v.tolist() for n, v in m.items()} for m in self.modes]
+        return f"MarkovJumps(modes={modes}, transition={self.transition.tolist()})"
+
     def mode(self, index: int) -> int:
         """The mode the chain is in at ``index``."""
         return int(self._path.value(
@@ -206,3 +216,36 @@ def check_rate(rate: float, name: str = "rate") -> float:
     if not math.isfinite(value) or value < 0:
         raise ValueError(f"{name} must be a finite number >= 0, got {rate!r}")
     return value
+
+
+#: The schedules a JSON-like spec can name (``schedule_from_spec``): kind -> (class, its keywords).
+SPEC_KINDS: dict[str, tuple[type, tuple[str, ...]]] = {
+    "constant": (ConstantSchedule, ("values",)),
+    "random_walk": (GaussianRandomWalk, ("initial", "step_std", "low", "high")),
+    "markov_jumps": (MarkovJumps, ("modes", "stay_probability", "transition", "initial_mode")),
+}
+
+
+def schedule_from_spec(spec: Mapping, first_index: int = 1) -> Schedule:
+    """A schedule from a plain mapping, as ``--env-kwargs`` JSON and ``config.json`` carry one:
+    ``{"kind": K, ...}`` with the keywords of K's class, e.g.
+    ``{"kind": "markov_jumps", "modes": [{"goal": [0.1, 0, 0.2]}, {"goal": [-0.1, 0, 0.2]}],
+    "stay_probability": 0.8}``. ``first_index`` is the environment's (0 in the Open World)."""
+    kind = spec.get("kind")
+    if kind not in SPEC_KINDS:
+        raise ValueError(f"schedule kind must be one of {sorted(SPEC_KINDS)}, got {kind!r}")
+    cls, allowed = SPEC_KINDS[kind]
+    keywords = {key: value for key, value in spec.items() if key != "kind"}
+    unknown = sorted(set(keywords) - set(allowed))
+    if unknown:
+        raise ValueError(f"schedule kind {kind!r} takes {list(allowed)}, got unknown {unknown}")
+    if "transition" in keywords and keywords["transition"] is not None:
+        keywords["transition"] = np.asarray(keywords["transition"], dtype=np.float64)
+    if cls is ConstantSchedule:
+        if "values" not in keywords:
+            raise ValueError("schedule kind 'constant' needs 'values', the task parameters")
+        return cls(**keywords)
+    try:
+        return cls(**keywords, first_index=first_index)
+    except TypeError as error:
+        raise ValueError(f"schedule kind {kind!r} needs {list(allowed)}: {error}") from None
