@@ -163,6 +163,8 @@ def test_a_spec_in_the_open_world_starts_at_segment_zero():
     ({**JUMPS_SPEC, "stay": 0.5}, "got unknown ['stay']"),
     ({"kind": "random_walk", "initial": {"goal": [0, 0, 0.2]}}, "missing 3 required"),
     ({"kind": "constant"}, "needs 'values'"),
+    ({"kind": "constant", "values": 5}, "a mapping of the task parameters, got 5"),
+    ({"kind": "markov_jumps", "modes": 5}, "needs ['modes'"),
     ({"kind": "markov_jumps", "modes": [{"g": [0.0]}, {"g": [1.0]}]}, "must yield the task parameters ['goal']"),
     ({**JUMPS_SPEC, "stay_probability": 1.5}, "stay_probability must lie in [0, 1]"),
 ])

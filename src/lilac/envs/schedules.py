@@ -242,8 +242,9 @@ def schedule_from_spec(spec: Mapping, first_index: int = 1) -> Schedule:
     if "transition" in keywords and keywords["transition"] is not None:
         keywords["transition"] = np.asarray(keywords["transition"], dtype=np.float64)
     if cls is ConstantSchedule:
-        if "values" not in keywords:
-            raise ValueError("schedule kind 'constant' needs 'values', the task parameters")
+        if not isinstance(keywords.get("values"), Mapping):
+            raise ValueError(f"schedule kind 'constant' needs 'values', a mapping of the task parameters, "
+                             f"got {keywords.get('values')!r}")
         return cls(**keywords)
     try:
         return cls(**keywords, first_index=first_index)
