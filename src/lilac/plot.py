@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import textwrap
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -85,6 +86,10 @@ def save_figure(fig: Any, output: Path) -> Path:
     return output
 
 
+#: Characters per line of a plot's title, about what a 6-inch-wide axes holds at the medium font size.
+TITLE_WIDTH = 70
+
+
 def plot_runs(paths: Iterable[Path], output: Path, smooth: int = 10, title: str | None = None) -> Path:
     import matplotlib
 
@@ -101,7 +106,8 @@ def plot_runs(paths: Iterable[Path], output: Path, smooth: int = 10, title: str 
             color = COLORS.get(algo)
             ax.plot(grid, mean, label=f"{algo} ({len(curves)} seed{'s' if len(curves) > 1 else ''})", color=color)
             ax.fill_between(grid, mean - spread, mean + spread, alpha=0.2, color=color)
-        ax.set_title(title or env_id)
+        # Wrapped to the axes' width: a benchmark's title names its settings and runs long.
+        ax.set_title(textwrap.fill(title or env_id, TITLE_WIDTH), fontsize="medium")
         ax.set_xlabel("environment steps")
         ax.set_ylabel(f"episode return (moving average of {smooth})")
         ax.grid(alpha=0.3)
