@@ -165,12 +165,19 @@ def test_log_that_lost_or_changed_rows_is_refused(tmp_path, damage):
         train(spec, resume=True)
 
 
-def test_failed_start_leaves_no_run_behind(tmp_path):
-    spec = small_spec(tmp_path, "sac", env_kwargs={"episode_steps": 25, "colour": "red"})
-    with pytest.raises(RunError, match="cannot make"):
+@pytest.mark.parametrize("env_id,env_kwargs,message", [
+    ("lilac/PointReach-v0", {"episode_steps": 25, "colour": "red"}, "cannot make"),
+    # A task the schedule gives but the simulator refuses (steps longer than the Open World's sensing).
+    ("lilac/OpenWorld-v0", {"schedule": {"kind": "constant", "values": {"wind": [0, 0], "action_scale": 5.0}}},
+     "refused its first task"),
+])
+def test_failed_start_leaves_no_run_behind(tmp_path, env_id, env_kwargs, message):
+    spec = small_spec(tmp_path, "sac", env_id=env_id, env_kwargs=env_kwargs)
+    with pytest.raises(RunError, match=message):
         train(spec)
     assert not (spec.out / "config.json").exists()
-    spec.env_kwargs = {"episode_steps": 25}
+    spec.env_kwargs = {"episode_steps": 25} if env_id == "lilac/PointReach-v0" else {}
+    spec.total_steps = 50
     train(spec)
 
 

@@ -209,6 +209,15 @@ def make_env(config: Mapping[str, Any], render_mode: str | None = None) -> gym.E
         raise RunError(f"cannot make {config['env_id']} with {kwargs}: {error}") from None
 
 
+def first_reset(env: gym.Env, config: Mapping[str, Any], seed: int) -> tuple[np.ndarray, dict[str, Any]]:
+    """The lifetime's first reset; a task the environment refuses (a schedule's value outside what it
+    can simulate) is a bad argument of the run, not a crash."""
+    try:
+        return env.reset(seed=seed)
+    except ValueError as error:
+        raise RunError(f"{config['env_id']} with {config['env_kwargs']} refused its first task: {error}") from None
+
+
 def task_columns(task: Mapping[str, np.ndarray]) -> dict[str, float]:
     """Flatten the true task into CSV columns: ``task_<name>`` or ``task_<name>_<k>``."""
     columns = {}
@@ -465,15 +474,15 @@ class Trainer:
         torch.manual_seed(spec.seed)
         self.env = make_env(config)
         self.agent = make_agent(spec, self.env, hyper)
+        self.obs, self.info = first_reset(self.env, config, spec.seed)
         if not resume:
-            # Written once the environment and agent exist: a start that fails leaves no run behind
-            # that would refuse the corrected command.
+            # Written once the environment, the agent and the first task exist: a start that fails
+            # leaves no run behind that would refuse the corrected command.
             atomic_write_bytes(self.out / "config.json", json.dumps(config, indent=2).encode())
         self.log = EpisodeLog(self.out / "episodes.csv")
         self.episode = 0
         self.env_steps = 0
         self.wall_time = 0.0
-        self.obs, self.info = self.env.reset(seed=spec.seed)
         self.needs_reset = False
         if resume and (self.out / CHECKPOINT_NAME).exists():
             self._restore(load_checkpoint(self.out / CHECKPOINT_NAME, self.fingerprint))

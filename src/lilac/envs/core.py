@@ -22,7 +22,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from lilac.envs.schedules import Schedule, Task, schedule_from_spec
+from lilac.envs.schedules import Schedule, Task, representative_tasks, schedule_from_spec
 
 #: Option keys that ``reset(options=...)`` accepts.
 RESET_OPTIONS = ("task_index",)
@@ -95,9 +95,10 @@ class TaskLifetime:
         self.spec = spec
         self.schedule = check_schedule(schedule, first_index)
         if isinstance(schedule, Mapping):
-            # A spec's wrong parameter names or shapes surface when the environment is made, named by
-            # the spec, rather than at its first reset.
-            self.spec.validate(self.schedule.task(first_index), f"schedule {dict(schedule)}")
+            # A spec's wrong parameter names, shapes or non-finite values surface when the environment
+            # is made, named by the spec, rather than when the lifetime first reaches them.
+            for task in representative_tasks(self.schedule, first_index):
+                self.spec.validate(task, f"schedule {dict(schedule)}")
         self.first_index = first_index
         self.seed: int | None = None
         self.index: int | None = None

@@ -15,14 +15,13 @@ from lilac.envs import raster
 from lilac.envs.core import DPMDPEnv
 from lilac.envs.reaching import (
     ACTION_SCALE,
-    DEFAULT_RATE,
     EPISODE_STEPS,
     GOAL_SPEC,
     HAND_START,
     WORKSPACE_HIGH,
     WORKSPACE_LOW,
-    goal_schedule,
     reach_reward,
+    reach_schedule,
 )
 from lilac.envs.schedules import Schedule
 
@@ -32,12 +31,12 @@ class PointReachEnv(DPMDPEnv):
 
     spec_of_task = GOAL_SPEC
 
-    def __init__(self, rate: float = DEFAULT_RATE, schedule: Schedule | None = None, oracle: bool = False,
+    def __init__(self, rate: float | None = None, schedule: Schedule | None = None, oracle: bool = False,
                  episode_steps: int = EPISODE_STEPS, render_mode: str | None = None):
         self.observation_space = gym.spaces.Box(WORKSPACE_LOW.astype(np.float32),
                                                 WORKSPACE_HIGH.astype(np.float32), dtype=np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
-        self._init_lifetime(schedule if schedule is not None else goal_schedule(rate), oracle,
+        self._init_lifetime(reach_schedule(rate, schedule), oracle,
                             episode_steps, render_mode)
         self.position = HAND_START.copy()
 

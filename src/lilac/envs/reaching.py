@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from lilac.envs.core import TaskSpec
-from lilac.envs.schedules import FunctionSchedule, check_rate
+from lilac.envs.schedules import FunctionSchedule, Schedule, check_rate
 
 EPISODE_STEPS = 150
 GOAL_RADIUS = 0.1
@@ -39,6 +39,17 @@ def goal_schedule(rate: float = DEFAULT_RATE) -> FunctionSchedule:
     rate = check_rate(rate)
     return FunctionSchedule(lambda index: {"goal": circle_goal(index, rate)},
                             description=f"circle goal, rate {rate} rad/episode")
+
+
+def reach_schedule(rate: float | None, schedule: Schedule | dict | None) -> Schedule | dict:
+    """The environment's schedule: ``schedule`` if given, else the paper's circle at ``rate`` (default
+    0.5). Both together are refused: the rate would silently go unused (a rate sweep over a custom
+    schedule would run the same task at every rate)."""
+    if schedule is None:
+        return goal_schedule(DEFAULT_RATE if rate is None else rate)
+    if rate is not None:
+        raise ValueError(f"rate={rate!r} sets the paper's circle schedule and cannot be combined with schedule=")
+    return schedule
 
 
 def reach_reward(position: np.ndarray, goal: np.ndarray) -> float:

@@ -16,7 +16,7 @@ import numpy as np
 from metaworld.envs import SawyerReachEnvV3
 
 from lilac.envs.core import DPMDPEnv
-from lilac.envs.reaching import DEFAULT_RATE, EPISODE_STEPS, GOAL_SPEC, goal_schedule, reach_reward
+from lilac.envs.reaching import EPISODE_STEPS, GOAL_SPEC, reach_reward, reach_schedule
 from lilac.envs.schedules import Schedule, Task
 
 #: Meta-World's frame less this is the paper's: it puts the goal circle's centre 10 cm in front of the
@@ -47,7 +47,7 @@ class SawyerReachEnv(DPMDPEnv):
     # One frame per step: Meta-World's step is 5 physics steps of 2.5 ms.
     metadata = {"render_modes": ["rgb_array"], "render_fps": 80}
 
-    def __init__(self, rate: float = DEFAULT_RATE, schedule: Schedule | None = None, oracle: bool = False,
+    def __init__(self, rate: float | None = None, schedule: Schedule | None = None, oracle: bool = False,
                  episode_steps: int = EPISODE_STEPS, render_mode: str | None = None):
         # Meta-World clips the hand's observed position to this box, so no state can leave it.
         hand_space = SawyerReachEnvV3._HAND_SPACE
@@ -55,7 +55,7 @@ class SawyerReachEnv(DPMDPEnv):
                                                 (hand_space.high - FRAME_OFFSET).astype(np.float32),
                                                 dtype=np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
-        self._init_lifetime(schedule if schedule is not None else goal_schedule(rate), oracle,
+        self._init_lifetime(reach_schedule(rate, schedule), oracle,
                             episode_steps, render_mode)
 
         self.sim = SawyerReachEnvV3(render_mode=render_mode, camera_name=CAMERA if render_mode else None,

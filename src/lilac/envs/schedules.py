@@ -218,12 +218,43 @@ def check_rate(rate: float, name: str = "rate") -> float:
     return value
 
 
-#: The schedules a JSON-like spec can name (``schedule_from_spec``): kind -> (class, its keywords).
-SPEC_KINDS: dict[str, tuple[type, tuple[str, ...]]] = {
-    "constant": (ConstantSchedule, ("values",)),
-    "random_walk": (GaussianRandomWalk, ("initial", "step_std", "low", "high")),
-    "markov_jumps": (MarkovJumps, ("modes", "stay_probability", "transition", "initial_mode")),
+#: The schedules a JSON-like spec can name (``schedule_from_spec``): kind -> (required, optional keywords).
+SPEC_KINDS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    "constant": (("values",), ()),
+    "random_walk": (("initial", "step_std", "low", "high"), ()),
+    "markov_jumps": (("modes",), ("stay_probability", "transition", "initial_mode")),
 }
+
+
+def _task_mapping(value, what: str) -> Mapping:
+    if not isinstance(value, Mapping):
+        raise ValueError(f"{what} must map task parameter names to values, got {value!r}")
+    return value
+
+
+def _number(value, what: str, integer: bool = False):
+    allowed = (int,) if integer else (int, float)
+    if isinstance(value, bool) or not isinstance(value, allowed):
+        raise ValueError(f"{what} must be {'an integer' if integer else 'a number'}, got {value!r}")
+    return value
+
+
+def _schedule_from_keywords(kind: str, keywords: dict, first_index: int) -> Schedule:
+    if kind == "constant":
+        return ConstantSchedule(_task_mapping(keywords["values"], "values"))
+    if kind == "random_walk":
+        return GaussianRandomWalk(**{k: _task_mapping(v, k) for k, v in keywords.items()}, first_index=first_index)
+    modes = keywords["modes"]
+    if isinstance(modes, (str, Mapping)) or not isinstance(modes, Sequence):
+        raise ValueError(f"modes must be a list of tasks, got {modes!r}")
+    if "transition" in keywords and "stay_probability" in keywords:
+        raise ValueError("give either transition or stay_probability, not both")
+    transition = keywords.get("transition")
+    return MarkovJumps([_task_mapping(m, "each mode") for m in modes],
+                       stay_probability=_number(keywords.get("stay_probability", 0.9), "stay_probability"),
+                       transition=None if transition is None else np.asarray(transition, dtype=np.float64),
+                       initial_mode=_number(keywords.get("initial_mode", 0), "initial_mode", integer=True),
+                       first_index=first_index)
 
 
 def schedule_from_spec(spec: Mapping, first_index: int = 1) -> Schedule:
@@ -232,21 +263,28 @@ def schedule_from_spec(spec: Mapping, first_index: int = 1) -> Schedule:
     ``{"kind": "markov_jumps", "modes": [{"goal": [0.1, 0, 0.2]}, {"goal": [-0.1, 0, 0.2]}],
     "stay_probability": 0.8}``. ``first_index`` is the environment's (0 in the Open World)."""
     kind = spec.get("kind")
-    if kind not in SPEC_KINDS:
+    if not isinstance(kind, str) or kind not in SPEC_KINDS:
         raise ValueError(f"schedule kind must be one of {sorted(SPEC_KINDS)}, got {kind!r}")
-    cls, allowed = SPEC_KINDS[kind]
+    required, optional = SPEC_KINDS[kind]
     keywords = {key: value for key, value in spec.items() if key != "kind"}
-    unknown = sorted(set(keywords) - set(allowed))
+    unknown = sorted(set(keywords) - set(required) - set(optional))
     if unknown:
-        raise ValueError(f"schedule kind {kind!r} takes {list(allowed)}, got unknown {unknown}")
-    if "transition" in keywords and keywords["transition"] is not None:
-        keywords["transition"] = np.asarray(keywords["transition"], dtype=np.float64)
-    if cls is ConstantSchedule:
-        if not isinstance(keywords.get("values"), Mapping):
-            raise ValueError(f"schedule kind 'constant' needs 'values', a mapping of the task parameters, "
-                             f"got {keywords.get('values')!r}")
-        return cls(**keywords)
+        raise ValueError(f"schedule kind {kind!r} takes {list(required + optional)}, got unknown {unknown}")
+    missing = [key for key in required if key not in keywords]
+    if missing:
+        raise ValueError(f"schedule kind {kind!r} needs {missing}")
     try:
-        return cls(**keywords, first_index=first_index)
-    except TypeError as error:
-        raise ValueError(f"schedule kind {kind!r} needs {list(allowed)}: {error}") from None
+        return _schedule_from_keywords(kind, keywords, first_index)
+    except (TypeError, ValueError) as error:
+        # numpy's conversions raise TypeError for values of the wrong type (a list where a number goes).
+        raise ValueError(f"schedule {dict(spec)}: {error}") from None
+
+
+def representative_tasks(schedule: Schedule, first_index: int) -> list[Mapping[str, np.ndarray]]:
+    """Tasks that stand for every task a schedule can give, for checking it before a lifetime starts:
+    every mode of Markov jumps, the start and the corners of a random walk's box, else the first."""
+    if isinstance(schedule, MarkovJumps):
+        return list(schedule.modes)
+    if isinstance(schedule, GaussianRandomWalk):
+        return [schedule.initial, schedule.low, schedule.high]
+    return [schedule.task(first_index)]
