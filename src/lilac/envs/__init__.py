@@ -14,7 +14,15 @@ from typing import Any
 import gymnasium as gym
 
 from lilac.envs.core import DPMDPEnv, TaskLifetime, TaskSpec
-from lilac.envs.schedules import ConstantSchedule, FunctionSchedule, GaussianRandomWalk, MarkovJumps, Schedule
+from lilac.envs.schedules import (
+    ConstantSchedule,
+    FunctionSchedule,
+    GaussianRandomWalk,
+    MarkovJumps,
+    Schedule,
+    ScheduleLike,
+    schedule_from_spec,
+)
 
 #: Environment id -> entry point.
 ENVIRONMENTS = {
@@ -56,4 +64,5 @@ def register_all() -> None:
 register_all()
 
 __all__ = ["ENVIRONMENTS", "ConstantSchedule", "DPMDPEnv", "FunctionSchedule", "GaussianRandomWalk",
-           "MarkovJumps", "Schedule", "TaskLifetime", "TaskSpec", "environment_class", "register_all"]
+           "MarkovJumps", "Schedule", "ScheduleLike", "TaskLifetime", "TaskSpec", "environment_class", "register_all",
+           "schedule_from_spec"]

@@ -22,7 +22,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from lilac.envs.schedules import Schedule, Task, representative_tasks, schedule_from_spec
+from lilac.envs.schedules import Schedule, ScheduleLike, Task, representative_tasks, schedule_from_spec
 
 #: Option keys that ``reset(options=...)`` accepts.
 RESET_OPTIONS = ("task_index",)
@@ -91,7 +91,7 @@ def check_schedule(schedule: Any, first_index: int = 1) -> Schedule:
 class TaskLifetime:
     """The task index and current task over one environment's lifetime."""
 
-    def __init__(self, spec: TaskSpec, schedule: Schedule, first_index: int):
+    def __init__(self, spec: TaskSpec, schedule: ScheduleLike, first_index: int):
         self.spec = spec
         self.schedule = check_schedule(schedule, first_index)
         if isinstance(schedule, Mapping):
@@ -153,7 +153,7 @@ class DPMDPEnv(gym.Env):
     spec_of_task: TaskSpec
     first_task_index = 1
 
-    def _init_lifetime(self, schedule: Schedule, oracle: bool, episode_steps: int,
+    def _init_lifetime(self, schedule: ScheduleLike, oracle: bool, episode_steps: int,
                        render_mode: str | None) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, "

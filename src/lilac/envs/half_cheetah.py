@@ -16,7 +16,7 @@ import numpy as np
 from gymnasium.envs.mujoco.half_cheetah_v5 import HalfCheetahEnv
 
 from lilac.envs.core import DPMDPEnv, TaskSpec
-from lilac.envs.schedules import FunctionSchedule, Schedule, sinusoid
+from lilac.envs.schedules import FunctionSchedule, ScheduleLike, sinusoid
 
 EPISODE_STEPS = 50
 #: Weight of the action's L2 norm (not squared) in the reward.
@@ -55,7 +55,7 @@ class HalfCheetahVelEnv(DPMDPEnv):
     spec_of_task = VEL_SPEC
     default_schedule = staticmethod(vel_schedule)
 
-    def __init__(self, schedule: Schedule | None = None, oracle: bool = False,
+    def __init__(self, schedule: ScheduleLike | None = None, oracle: bool = False,
                  episode_steps: int = EPISODE_STEPS, render_mode: str | None = None):
         # An unsupported render_mode is refused by _init_lifetime before anything is rendered.
         self.cheetah = HalfCheetahEnv(render_mode=render_mode)

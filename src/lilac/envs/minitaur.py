@@ -58,7 +58,7 @@ import pybullet_data
 from pybullet_utils.bullet_client import BulletClient
 
 from lilac.envs.core import DPMDPEnv, TaskSpec
-from lilac.envs.schedules import FunctionSchedule, Schedule, Task, sinusoid
+from lilac.envs.schedules import FunctionSchedule, ScheduleLike, Task, sinusoid
 
 EPISODE_STEPS = 100
 SUBSTEPS = 5
@@ -150,7 +150,7 @@ class MinitaurMassEnv(DPMDPEnv):
 
     spec_of_task = MASS_SPEC
 
-    def __init__(self, schedule: Schedule | None = None, oracle: bool = False,
+    def __init__(self, schedule: ScheduleLike | None = None, oracle: bool = False,
                  episode_steps: int = EPISODE_STEPS, render_mode: str | None = None):
         unbounded = np.full(8, np.inf)
         torque_limit = np.full(8, SENSED_TORQUE_LIMIT)

@@ -62,7 +62,7 @@ import numpy as np
 
 from lilac.envs import raster
 from lilac.envs.core import DPMDPEnv, TaskSpec, check_positive_int
-from lilac.envs.schedules import FunctionSchedule, Schedule, Task
+from lilac.envs.schedules import FunctionSchedule, ScheduleLike, Task
 
 SEGMENT_LENGTH = 100
 CELL = 0.5
@@ -138,7 +138,7 @@ class OpenWorldEnv(DPMDPEnv):
     first_task_index = 0
 
     def __init__(self, segment_length: int = SEGMENT_LENGTH, red_per_cell: int = 4, blue_per_cell: int = 4,
-                 max_obstacles_per_cell: int = 3, schedule: Schedule | None = None, oracle: bool = False,
+                 max_obstacles_per_cell: int = 3, schedule: ScheduleLike | None = None, oracle: bool = False,
                  render_mode: str | None = None):
         self.segment_length = check_positive_int(segment_length, "segment_length")
         self.red_per_cell = _check_count(red_per_cell, "red_per_cell")

@@ -23,7 +23,7 @@ from lilac.envs.reaching import (
     reach_reward,
     reach_schedule,
 )
-from lilac.envs.schedules import Schedule
+from lilac.envs.schedules import ScheduleLike
 
 
 class PointReachEnv(DPMDPEnv):
@@ -31,7 +31,7 @@ class PointReachEnv(DPMDPEnv):
 
     spec_of_task = GOAL_SPEC
 
-    def __init__(self, rate: float | None = None, schedule: Schedule | None = None, oracle: bool = False,
+    def __init__(self, rate: float | None = None, schedule: ScheduleLike | None = None, oracle: bool = False,
                  episode_steps: int = EPISODE_STEPS, render_mode: str | None = None):
         self.observation_space = gym.spaces.Box(WORKSPACE_LOW.astype(np.float32),
                                                 WORKSPACE_HIGH.astype(np.float32), dtype=np.float32)

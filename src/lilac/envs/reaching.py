@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from lilac.envs.core import TaskSpec
-from lilac.envs.schedules import FunctionSchedule, Schedule, check_rate
+from lilac.envs.schedules import FunctionSchedule, ScheduleLike, check_rate
 
 EPISODE_STEPS = 150
 GOAL_RADIUS = 0.1
@@ -41,7 +41,7 @@ def goal_schedule(rate: float = DEFAULT_RATE) -> FunctionSchedule:
                             description=f"circle goal, rate {rate} rad/episode")
 
 
-def reach_schedule(rate: float | None, schedule: Schedule | dict | None) -> Schedule | dict:
+def reach_schedule(rate: float | None, schedule: ScheduleLike | None) -> ScheduleLike:
     """The environment's schedule: ``schedule`` if given, else the paper's circle at ``rate`` (default
     0.5). Both together are refused: the rate would silently go unused (a rate sweep over a custom
     schedule would run the same task at every rate)."""

@@ -17,7 +17,7 @@ from metaworld.envs import SawyerReachEnvV3
 
 from lilac.envs.core import DPMDPEnv
 from lilac.envs.reaching import EPISODE_STEPS, GOAL_SPEC, reach_reward, reach_schedule
-from lilac.envs.schedules import Schedule, Task
+from lilac.envs.schedules import ScheduleLike, Task
 
 #: Meta-World's frame less this is the paper's: it puts the goal circle's centre 10 cm in front of the
 #: hand's start, where the whole circle lies inside the arm's reach.
@@ -47,7 +47,7 @@ class SawyerReachEnv(DPMDPEnv):
     # One frame per step: Meta-World's step is 5 physics steps of 2.5 ms.
     metadata = {"render_modes": ["rgb_array"], "render_fps": 80}
 
-    def __init__(self, rate: float | None = None, schedule: Schedule | None = None, oracle: bool = False,
+    def __init__(self, rate: float | None = None, schedule: ScheduleLike | None = None, oracle: bool = False,
                  episode_steps: int = EPISODE_STEPS, render_mode: str | None = None):
         # Meta-World clips the hand's observed position to this box, so no state can leave it.
         hand_space = SawyerReachEnvV3._HAND_SPACE

@@ -30,6 +30,10 @@ class Schedule(Protocol):
         """The task parameters at ``index``."""
 
 
+#: What an environment's ``schedule=`` takes: a schedule, or a spec for ``schedule_from_spec``.
+ScheduleLike = Schedule | Mapping
+
+
 def as_task(values: Mapping[str, np.ndarray | float | Sequence[float]]) -> Task:
     """Copy a mapping of parameters into float64 arrays."""
     return {name: np.array(value, dtype=np.float64) for name, value in values.items()}
