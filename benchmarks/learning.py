@@ -107,11 +107,15 @@ def launch_all(args: argparse.Namespace) -> dict[tuple[str, int], Path]:
     return run_folders(args)
 
 
+def final_episodes(count: int, fraction: float = FINAL_FRACTION) -> int:
+    """How many of a run's ``count`` episodes its final score averages: ``fraction`` of them, at least one."""
+    return max(1, int(round(fraction * count)))
+
+
 def final_return(folder: Path) -> float:
     with open(folder / "episodes.csv", newline="") as handle:
         returns = [float(row["return"]) for row in csv.DictReader(handle)]
-    tail = returns[-max(1, int(round(FINAL_FRACTION * len(returns)))):]
-    return statistics.fmean(tail)
+    return statistics.fmean(returns[-final_episodes(len(returns)):])
 
 
 def summarise(args: argparse.Namespace, folders: dict[tuple[str, int], Path]) -> dict:

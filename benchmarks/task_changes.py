@@ -22,7 +22,7 @@ import statistics
 import sys
 from pathlib import Path
 
-from learning import FINAL_FRACTION
+from learning import FINAL_FRACTION, final_episodes
 from lilac.train import atomic_write_bytes
 
 RUN_NAME = re.compile(r"^(?P<algo>.+)-s(?P<seed>\d+)$")
@@ -36,7 +36,7 @@ def returns_by_change(episodes_csv: Path, final_fraction: float) -> dict[str, fl
     task_columns = [c for c in (rows[0] if rows else {}) if c.startswith("task_") and c != "task_index"]
     if not task_columns:
         raise ValueError(f"{episodes_csv} has no task columns (task_<name>...)")
-    start = len(rows) - max(1, int(round(final_fraction * len(rows))))
+    start = len(rows) - final_episodes(len(rows), final_fraction)
     changed, stayed = [], []
     for i in range(max(start, 1), len(rows)):
         same = all(rows[i][c] == rows[i - 1][c] for c in task_columns)

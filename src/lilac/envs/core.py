@@ -78,10 +78,16 @@ def check_positive_int(value: Any, name: str) -> int:
     return int(value)
 
 
-def check_schedule(schedule: Any, first_index: int = 1) -> Schedule:
-    """A schedule object as it is, or one built from a mapping spec (``schedule_from_spec``)."""
+def check_schedule(schedule: Any, spec: TaskSpec, first_index: int = 1) -> Schedule:
+    """A schedule object as it is, or one built from a mapping spec (``schedule_from_spec``).
+
+    A spec's wrong parameter names, shapes or non-finite values surface here, when the environment
+    is made, named by the spec, rather than when the lifetime first reaches them."""
     if isinstance(schedule, Mapping):
-        return schedule_from_spec(schedule, first_index)
+        built = schedule_from_spec(schedule, first_index)
+        for task in representative_tasks(built, first_index):
+            spec.validate(task, f"schedule {dict(schedule)}")
+        return built
     if not (callable(getattr(schedule, "task", None)) and callable(getattr(schedule, "reseed", None))):
         raise ValueError(f"schedule must have task(index) and reseed(seed) methods "
                          f"(see lilac.envs.schedules), got {schedule!r}")
@@ -93,12 +99,7 @@ class TaskLifetime:
 
     def __init__(self, spec: TaskSpec, schedule: ScheduleLike, first_index: int):
         self.spec = spec
-        self.schedule = check_schedule(schedule, first_index)
-        if isinstance(schedule, Mapping):
-            # A spec's wrong parameter names, shapes or non-finite values surface when the environment
-            # is made, named by the spec, rather than when the lifetime first reaches them.
-            for task in representative_tasks(self.schedule, first_index):
-                self.spec.validate(task, f"schedule {dict(schedule)}")
+        self.schedule = check_schedule(schedule, spec, first_index)
         self.first_index = first_index
         self.seed: int | None = None
         self.index: int | None = None
