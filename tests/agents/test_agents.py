@@ -304,3 +304,33 @@ def test_metric_accumulator_means_each_metric_over_the_steps():
     assert metrics.means() == pytest.approx({"loss": 3.0, "alpha": 2.0})
     with pytest.raises(ValueError, match="differ"):
         metrics.add({"alpha": torch.tensor(1.0), "loss": torch.tensor(1.0)})
+
+
+#: Configurations small enough that every algorithm updates within three 6-step episodes.
+TINY = {"sac": dict(hidden=[8], random_steps=0, learning_starts=0, batch_size=4),
+        "lilac": dict(hidden=[8], latent_dim=2, encoder_hidden=[4], decoder_hidden=[4], prior_hidden=4,
+                      random_steps=0, learning_starts=0, window_length=1, episode_windows=1, batch_size=4),
+        "slac": dict(hidden=[8], z1_dim=2, z2_dim=2, encoder_hidden=[4], decoder_hidden=[4], random_steps=0,
+                     learning_starts=0, sequence_length=2, model_batch_size=2, batch_size=4, pretrain_steps=2),
+        "ppo": dict(hidden=[8], n_steps=6, batch_size=3, n_epochs=1)}
+
+
+@pytest.mark.parametrize("algo", sorted(TINY))
+def test_one_dimensional_observation_and_action_spaces(algo):
+    from lilac.presets import algorithm
+
+    spec = algorithm(algo)
+    agent = spec.agent(_space(1), _space(1), spec.config(**TINY[algo]), 0)
+    rng = np.random.default_rng(0)
+    learned = []
+    for episode in range(1, 4):
+        obs = rng.normal(size=1).astype(np.float32)
+        agent.begin_episode(obs, {})
+        for step in range(6):
+            action = agent.act(obs)
+            assert action.shape == (1,)
+            next_obs = rng.normal(size=1).astype(np.float32)
+            agent.record(obs, action, float(rng.normal()), next_obs, False, step == 5, {})
+            obs = next_obs
+        learned.append(agent.end_episode(episode))
+    assert learned[-1] and all(np.isfinite(v) for v in learned[-1].values()), learned

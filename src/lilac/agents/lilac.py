@@ -61,7 +61,12 @@ Parts and the choices where the paper is silent:
   sample), the LSTM carried forward one step per episode with the previous posterior's mean.
 - Extension (the paper's Section 6 suggestion): with ``filter_within_episode``, every
   ``filter_every`` steps the partial episode is encoded and fused with the prior (a product of
-  Gaussians, as in Bayesian filtering) to update z during the episode.
+  Gaussians, as in Bayesian filtering) to update z during the episode. It is a heuristic fusion:
+  q(z | tau) was trained towards the prior already, so the product counts the prior twice, and a
+  pooled posterior's spread does not shrink with the steps seen.
+- The Open World's segments end without termination, so a segment's last transition bootstraps
+  V(s', z) with its own episode's z although s' starts the next segment: one transition in 100, a bias
+  the paper does not address either.
 """
 
 from __future__ import annotations
@@ -366,7 +371,9 @@ class LILACAgent(OffPolicyAgent):
         count = self.store_episode(episode, extras={"h": self.episode_state[0][0, 0],
                                                     "c": self.episode_state[1][0, 0]})
         metrics = MetricAccumulator()
-        # A window needs its burn-in, its scored episodes and the episode before them.
+        # A window needs its burn-in, its scored episodes and the episode before them. The steps lived
+        # before one exists are not owed later, as the steps before learning_starts are not: learning
+        # starts at the rate it keeps, without a burst of updates on the first few episodes.
         if self.replay.num_episodes > self.config.prior_burn_in + self.config.window_length:
             for _ in range(count):
                 metrics.add(self.update())
@@ -428,8 +435,9 @@ class LILACAgent(OffPolicyAgent):
             rl_latents, eligible = self.rl_latents(posterior, z, start, windows, span)
         mask = (rl_batch.mask * eligible.unsqueeze(1)).reshape(-1)
         pick = torch.multinomial(mask, config.batch_size, replacement=True, generator=self.generator)
-        step = {name: getattr(rl_batch, name).reshape(mask.shape[0], -1)[pick].squeeze(-1)
-                for name in ("obs", "action", "reward", "next_obs", "terminated")}
+        step = {name: getattr(rl_batch, name).reshape(mask.shape[0], -1)[pick]
+                for name in ("obs", "action", "next_obs")}
+        step.update({name: getattr(rl_batch, name).reshape(-1)[pick] for name in ("reward", "terminated")})
         # Each transition's episode's latent; the decoder always reads the sample (the ELBO's).
         episode_of_pick = pick // rl_batch.mask.shape[1]
         z_pick = rl_z[episode_of_pick]
