@@ -16,6 +16,14 @@ itself is not modified), this measures:
   -||s' - g||): the goal solved from each
   stored episode's (s', r) by linear least squares, against the true goal. It says whether the
   episodes carry the task at all, so a low task probe is the encoder's fault, not the data's.
+- ``decoder_reward_error``: the decoder's mean |predicted - true reward| over the stored transitions
+  (reward units), with each episode's own posterior mean and with that of another episode (the one
+  half the replay away). The first is what the ELBO asks of the posterior: the reward of the states
+  its own episode visited. Set beside ``goal_readout_error``, it tells a posterior that locates the
+  task only as far as those states need from one that does not carry it.
+- ``goal_readout_error`` (tasks with a goal): the mean distance between the true goal and the goal
+  read from the stored episodes' posterior means by a 5-fold cross-validated linear map, in the
+  goal's units.
 - ``prior_r2_stored_state`` / ``prior_r2_carried_state``: R^2 of the current prior's one-episode-ahead
   prediction against the current posterior over the stored episodes, started from the LSTM state
   stored with each episode (how training starts a window) or carried through the whole stored
@@ -116,16 +124,37 @@ def held_out_probes(features: np.ndarray, targets: np.ndarray, seed: int = 0) ->
             "knn5": r2(targets[train][neighbours].mean(1), targets[test])}
 
 
-def cross_validated_linear_r2(features: np.ndarray, targets: np.ndarray, folds: int = 5) -> float:
-    """R^2 of a linear probe's out-of-fold predictions, folds interleaved in time: steadier than one
-    random half on the few dozen episodes of a phase of training."""
+def cross_validated_linear_prediction(features: np.ndarray, targets: np.ndarray, folds: int = 5) -> np.ndarray:
+    """A linear probe's out-of-fold predictions, folds interleaved in time: steadier than one random
+    half on the few dozen episodes of a phase of training."""
     design = np.c_[features, np.ones(len(features))]
     prediction = np.empty_like(targets)
     fold = np.arange(len(features)) % folds
     for k in range(folds):
         weights = np.linalg.lstsq(design[fold != k], targets[fold != k], rcond=None)[0]
         prediction[fold == k] = design[fold == k] @ weights
-    return r2(prediction, targets)
+    return prediction
+
+
+def cross_validated_linear_r2(features: np.ndarray, targets: np.ndarray, folds: int = 5) -> float:
+    return r2(cross_validated_linear_prediction(features, targets, folds), targets)
+
+
+def decoder_reward_errors(agent: LILACAgent, batch, transitions: torch.Tensor,
+                          posterior_means: torch.Tensor) -> dict[str, float]:
+    """Mean |predicted - true reward| of the decoder over the episodes' transitions (``transition_rows``
+    of ``batch``), in reward units, with each episode's own posterior mean and with that of the episode
+    half the batch away."""
+    inputs, valid = agent.scales.decoder_input(transitions), batch.mask.bool()
+    spread, centre = agent.scales.targets.std[-1], agent.scales.targets.mean[-1]
+
+    def error(z: torch.Tensor) -> float:
+        with torch.no_grad():
+            out = agent.decoder.net(torch.cat([inputs, z.unsqueeze(1).expand(-1, inputs.shape[1], -1)], -1))
+        return float((out[..., -1] * spread + centre - batch.reward)[valid].abs().mean())
+
+    return {"own_posterior": error(posterior_means),
+            "other_episode": error(posterior_means.roll(len(posterior_means) // 2, dims=0))}
 
 
 def read_rows(folder: Path) -> list[dict[str, str]]:
@@ -151,12 +180,17 @@ def replay_analysis(trainer: Trainer, rows: list[dict[str, str]]) -> dict[str, f
     task = np.array([[float(r[c]) for c in columns] for r in stored])
     result: dict[str, float | dict[str, float]] = {"episodes": len(positions),
                                                    "task_probe_r2": held_out_probes(means, task),
-                                                   **prior_r2_stored_and_carried(agent, batch, means)}
+                                                   **prior_r2_stored_and_carried(agent, batch, means),
+                                                   "decoder_reward_error": decoder_reward_errors(
+                                                       agent, batch, transitions, torch.as_tensor(means))}
     goal = [c for c in columns if c.startswith("task_goal_")]
+    if goal:
+        goals = np.array([[float(r[c]) for c in goal] for r in stored])
+        readout = cross_validated_linear_prediction(means, goals)
+        result["goal_readout_error"] = float(np.linalg.norm(readout - goals, axis=1).mean())
     goal_size = len([c for c in rows[0] if c.startswith("task_goal_")])
     if goal and batch.next_obs.shape[-1] == goal_size:  # the observation is the position the goal lives in
-        result["goal_trilateration_r2"] = trilateration_r2(batch, np.array([[float(r[c]) for c in goal]
-                                                                             for r in stored]), columns, goal)
+        result["goal_trilateration_r2"] = trilateration_r2(batch, goals, columns, goal)
     return result
 
 
@@ -273,6 +307,8 @@ def main() -> None:
         print(f"{result['run']}: returns {result['returns']}; task probe linear {probe['linear']:.2f} "
               f"knn {probe['knn5']:.2f}; prior R2 stored state {result['prior_r2_stored_state']:.2f}, carried "
               f"{result['prior_r2_carried_state']:.2f}; trilateration {result.get('goal_trilateration_r2', float('nan')):.2f}; "
+              f"decoder reward error {result['decoder_reward_error']}; "
+              f"goal readout error {result.get('goal_readout_error', float('nan')):.4f}; "
               f"prior R2 by phase {[round(p['prior_r2'], 2) for p in result['prior_r2_by_phase']]}; "
               f"posterior task probe by phase "
               f"{[p['posterior_task_probe_r2'] and round(p['posterior_task_probe_r2'], 2) for p in result['prior_r2_by_phase']]}"

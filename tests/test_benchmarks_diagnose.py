@@ -1,9 +1,15 @@
-"""benchmarks/diagnose_lilac.py: the per-phase analysis it reads from a run's episodes.csv."""
+"""benchmarks/diagnose_lilac.py: the analyses it reads from a run's episodes.csv and replay."""
 
 import sys
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
+import pytest
+import torch
+
+from lilac.agents.lilac import LILACAgent, LILACConfig, transition_rows
+from lilac.agents.replay import EpisodeBatch
 
 sys.path.append(str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
@@ -56,3 +62,27 @@ def test_a_phase_whose_task_stands_still_has_no_probe():
     still, moving = diagnose_lilac.prior_r2_by_phase(rows, 2)
     assert still["posterior_task_probe_r2"] is None and still["prior_task_probe_r2"] is None
     assert moving["posterior_task_probe_r2"] is not None
+
+
+def test_decoder_reward_error_is_in_reward_units_over_valid_steps():
+    space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+    agent = LILACAgent(space, space, LILACConfig(hidden=[8], latent_dim=2, encoder_hidden=[4],
+                                                 decoder_hidden=[4], prior_hidden=4), 0)
+    rng = np.random.default_rng(0)
+    obs, next_obs = torch.randn(3, 4, 2), torch.randn(3, 4, 2)
+    action, reward = torch.rand(3, 4, 2), torch.randn(3, 4)
+    mask = torch.ones(3, 4)
+    mask[2, 3] = 0.0
+    reward[2, 3] = 1e6  # padding: must count for nothing
+    transitions, targets = transition_rows(obs, action, reward, next_obs)
+    agent.scales.update(transitions[mask.bool()], targets[mask.bool()])
+    # A decoder that predicts 0 standardised units predicts the running mean of the reward, whatever z.
+    torch.nn.init.zeros_(agent.decoder.net[-1].weight)
+    torch.nn.init.zeros_(agent.decoder.net[-1].bias)
+    batch = EpisodeBatch(obs=obs, action=action, reward=reward, next_obs=next_obs,
+                         terminated=torch.zeros(3, 4), mask=mask, lengths=mask.sum(1), extras={})
+    means = torch.as_tensor(rng.normal(size=(3, 2)), dtype=torch.float32)
+    errors = diagnose_lilac.decoder_reward_errors(agent, batch, transitions, means)
+    expected = float((reward[mask.bool()] - agent.scales.targets.mean[-1]).abs().mean())
+    assert errors["own_posterior"] == pytest.approx(expected, rel=1e-5)
+    assert errors["other_episode"] == pytest.approx(expected, rel=1e-5)
