@@ -17,10 +17,10 @@ itself is not modified), this measures:
   stored episode's (s', r) by linear least squares, against the true goal. It says whether the
   episodes carry the task at all, so a low task probe is the encoder's fault, not the data's.
 - ``decoder_reward_error``: the decoder's mean |predicted - true reward| over the stored transitions
-  (reward units), with each episode's own posterior mean and with that of another episode (the one
-  half the replay away). The first is what the ELBO asks of the posterior: the reward of the states
-  its own episode visited. Set beside ``goal_readout_error``, it tells a posterior that locates the
-  task only as far as those states need from one that does not carry it.
+  (reward units), with each episode's own posterior mean, with the next episode's (a task one step of
+  the schedule away) and with that of another episode (the one half the replay away). The first is
+  what the ELBO asks of the posterior: the reward of the states its own episode visited; the gap to the
+  second says how finely the posterior and decoder together tell one step of the task's drift.
 - ``goal_readout_error`` (tasks with a goal): the mean distance between the true goal and the goal
   read from the stored episodes' posterior means by a 5-fold cross-validated linear map, in the
   goal's units.
@@ -143,18 +143,20 @@ def cross_validated_linear_r2(features: np.ndarray, targets: np.ndarray, folds: 
 def decoder_reward_errors(agent: LILACAgent, batch, transitions: torch.Tensor,
                           posterior_means: torch.Tensor) -> dict[str, float]:
     """Mean |predicted - true reward| of the decoder over the episodes' transitions (``transition_rows``
-    of ``batch``), in reward units, with each episode's own posterior mean and with that of the episode
-    half the batch away."""
+    of ``batch``, consecutive episodes in order), in reward units, with each episode's own posterior
+    mean, with the next episode's and with that of the episode half the batch away."""
     inputs, valid = agent.scales.decoder_input(transitions), batch.mask.bool()
     spread, centre = agent.scales.targets.std[-1], agent.scales.targets.mean[-1]
 
-    def error(z: torch.Tensor) -> float:
+    def error(episodes: slice, z: torch.Tensor) -> float:
         with torch.no_grad():
-            out = agent.decoder.net(torch.cat([inputs, z.unsqueeze(1).expand(-1, inputs.shape[1], -1)], -1))
-        return float((out[..., -1] * spread + centre - batch.reward)[valid].abs().mean())
+            out = agent.decoder.net(torch.cat([inputs[episodes], z.unsqueeze(1).expand(-1, inputs.shape[1], -1)], -1))
+        return float((out[..., -1] * spread + centre - batch.reward[episodes])[valid[episodes]].abs().mean())
 
-    return {"own_posterior": error(posterior_means),
-            "other_episode": error(posterior_means.roll(len(posterior_means) // 2, dims=0))}
+    every, but_last = slice(None), slice(0, -1)
+    return {"own_posterior": error(every, posterior_means),
+            "next_episode": error(but_last, posterior_means[1:]),
+            "other_episode": error(every, posterior_means.roll(len(posterior_means) // 2, dims=0))}
 
 
 def read_rows(folder: Path) -> list[dict[str, str]]:

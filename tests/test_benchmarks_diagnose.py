@@ -86,3 +86,6 @@ def test_decoder_reward_error_is_in_reward_units_over_valid_steps():
     expected = float((reward[mask.bool()] - agent.scales.targets.mean[-1]).abs().mean())
     assert errors["own_posterior"] == pytest.approx(expected, rel=1e-5)
     assert errors["other_episode"] == pytest.approx(expected, rel=1e-5)
+    # The next episode's latent is scored on the episodes that have one: the first two.
+    first_two = float((reward[:2] - agent.scales.targets.mean[-1]).abs().mean())
+    assert errors["next_episode"] == pytest.approx(first_two, rel=1e-5)
