@@ -150,7 +150,7 @@ def decoder_reward_errors(agent: LILACAgent, batch, transitions: torch.Tensor,
 
     def error(episodes: slice, z: torch.Tensor) -> float:
         with torch.no_grad():
-            out = agent.decoder.net(torch.cat([inputs[episodes], z.unsqueeze(1).expand(-1, inputs.shape[1], -1)], -1))
+            out = agent.decoder(inputs[episodes], z.unsqueeze(1).expand(-1, inputs.shape[1], -1))
         return float((out[..., -1] * spread + centre - batch.reward[episodes])[valid[episodes]].abs().mean())
 
     every, but_last = slice(None), slice(0, -1)

@@ -8,6 +8,7 @@ import torch
 from lilac.agents.distributions import DiagGaussian, product
 from lilac.agents.lilac import EpisodeEncoder, LILACAgent, LILACConfig, transition_rows
 from lilac.agents.sac import SACAgent, SACConfig, SoftActorCritic
+from lilac.presets import algorithm
 
 
 @pytest.mark.parametrize("pool", ["mean", "attention"])
@@ -317,8 +318,6 @@ TINY = {"sac": dict(hidden=[8], random_steps=0, learning_starts=0, batch_size=4)
 
 @pytest.mark.parametrize("algo", sorted(TINY))
 def test_one_dimensional_observation_and_action_spaces(algo):
-    from lilac.presets import algorithm
-
     spec = algorithm(algo)
     agent = spec.agent(_space(1), _space(1), spec.config(**TINY[algo]), 0)
     rng = np.random.default_rng(0)

@@ -217,9 +217,13 @@ class Decoder(nn.Module):
         super().__init__()
         self.net = mlp(obs_dim + action_dim + latent_dim, hidden, obs_dim + 1)
 
+    def forward(self, inputs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """The predicted mean of the standardised (s' - s, r) given the standardised (s, a) and z."""
+        return self.net(torch.cat([inputs, z], dim=-1))
+
     def negative_log_likelihood(self, inputs: torch.Tensor, z: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         """Per transition, up to a constant: -log p(target | inputs; z), with ``target`` standardised."""
-        return 0.5 * (self.net(torch.cat([inputs, z], dim=-1)) - target).pow(2).sum(-1)
+        return 0.5 * (self(inputs, z) - target).pow(2).sum(-1)
 
 
 class TransitionScales:
