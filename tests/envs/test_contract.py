@@ -124,6 +124,36 @@ def test_oracle_appends_task(env_id):
     oracle.close()
 
 
+def test_oracle_noise_is_fixed_per_task_and_leaves_the_lifetime_alone():
+    exact, noisy = make("lilac/PointReach-v0", oracle=True), make("lilac/PointReach-v0", oracle=True, oracle_noise=0.05)
+    errors = []
+    for episode in range(40):
+        seed = 7 if episode == 0 else None
+        (obs_exact, _), (obs_noisy, _) = exact.reset(seed=seed), noisy.reset(seed=seed)
+        episode_errors = []
+        for _ in range(3):
+            # The states are the exact oracle's: the noise draws nothing from the environment's generator.
+            np.testing.assert_array_equal(obs_noisy[:3], obs_exact[:3])
+            episode_errors.append(obs_noisy[3:] - obs_exact[3:])
+            action = exact.action_space.sample()
+            obs_exact, obs_noisy = exact.step(action)[0], noisy.step(action)[0]
+        np.testing.assert_array_equal(episode_errors[0], episode_errors[-1])
+        errors.append(episode_errors[0])
+    errors = np.array(errors)
+    assert 0.035 < errors.std() < 0.065
+    assert np.abs(errors[1:] - errors[:-1]).min() > 0  # drawn anew for each task
+    noisy.reset(seed=7)
+    np.testing.assert_array_equal(noisy.step(np.zeros(3, np.float32))[0][3:] - exact.reset(seed=7)[0][3:], errors[0])
+
+
+@pytest.mark.parametrize("kwargs, message", [({"oracle_noise": 0.1}, "needs oracle=True"),
+                                             ({"oracle": True, "oracle_noise": -0.1}, ">= 0"),
+                                             ({"oracle": True, "oracle_noise": float("nan")}, ">= 0")])
+def test_bad_oracle_noise_is_refused(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        make("lilac/PointReach-v0", **kwargs)
+
+
 @pytest.mark.parametrize("env_id", ALL_IDS)
 def test_custom_schedule(env_id):
     spec = gym.make(env_id).unwrapped.spec_of_task

@@ -9,7 +9,9 @@ Conventions (one interface for every environment):
   float arrays (vector parameters).
 - ``reset(seed=s)`` restarts the lifetime (task index back to the first, schedule reseeded);
   ``reset(options={"task_index": k})`` makes the coming episode's index k.
-- ``oracle=True`` appends the flattened task to the observation.
+- ``oracle=True`` appends the flattened task to the observation; ``oracle_noise=sigma`` adds to it
+  Gaussian noise of standard deviation sigma (in the task's own units), drawn once per task, as if
+  the task were known only to that precision.
 """
 
 from __future__ import annotations
@@ -76,6 +78,19 @@ def check_positive_int(value: Any, name: str) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
         raise ValueError(f"{name} must be a positive integer, got {value!r}")
     return int(value)
+
+
+#: Mixed into the oracle noise's seed so that its stream differs from any other drawn from the lifetime's seed.
+ORACLE_NOISE_STREAM = 0x0AC1E
+
+
+def check_oracle_noise(value: Any, oracle: bool) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
+            or not math.isfinite(value) or value < 0:
+        raise ValueError(f"oracle_noise must be a finite number >= 0, got {value!r}")
+    if value > 0 and not oracle:
+        raise ValueError(f"oracle_noise={value!r} perturbs the oracle's task observation and needs oracle=True")
+    return float(value)
 
 
 def check_schedule(schedule: Any, spec: TaskSpec, first_index: int = 1) -> Schedule:
@@ -155,7 +170,7 @@ class DPMDPEnv(gym.Env):
     first_task_index = 1
 
     def _init_lifetime(self, schedule: ScheduleLike, oracle: bool, episode_steps: int,
-                       render_mode: str | None) -> None:
+                       render_mode: str | None, oracle_noise: float = 0.0) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, "
                              f"got {render_mode!r}")
@@ -163,6 +178,8 @@ class DPMDPEnv(gym.Env):
             raise ValueError(f"oracle must be True or False, got {oracle!r}")
         self.render_mode = render_mode
         self.oracle = bool(oracle)
+        self.oracle_noise = check_oracle_noise(oracle_noise, self.oracle)
+        self._oracle_error: tuple[tuple[int, int], np.ndarray] | None = None
         self.episode_steps = check_positive_int(episode_steps, "episode_steps")
         self.lifetime = TaskLifetime(self.spec_of_task, schedule, self.first_task_index)
         self.state_space = self.observation_space
@@ -184,9 +201,20 @@ class DPMDPEnv(gym.Env):
     # -- Gymnasium API -------------------------------------------------------------------------
     def _observe(self, state: np.ndarray) -> np.ndarray:
         state = np.asarray(state).astype(np.float32)
-        if self.oracle:
-            return np.concatenate([state, self.spec_of_task.flatten(self.lifetime.task)])
-        return state
+        if not self.oracle:
+            return state
+        task = self.spec_of_task.flatten(self.lifetime.task)
+        return np.concatenate([state, task + self._task_error() if self.oracle_noise else task])
+
+    def _task_error(self) -> np.ndarray:
+        """The current task's oracle noise: a function of the lifetime's seed and the task index alone,
+        so it needs no checkpoint state and draws nothing from ``np_random`` (a noisy oracle and an exact
+        one with the same seed live the same lifetime)."""
+        key = (self.lifetime.seed, self.lifetime.index)
+        if self._oracle_error is None or self._oracle_error[0] != key:
+            rng = np.random.default_rng([ORACLE_NOISE_STREAM, *key])
+            self._oracle_error = (key, rng.normal(0.0, self.oracle_noise, self.spec_of_task.size).astype(np.float32))
+        return self._oracle_error[1]
 
     def _start_task(self, seed: int | None, options: Mapping[str, Any] | None) -> Task:
         options = dict(options or {})

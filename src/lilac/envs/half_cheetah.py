@@ -55,7 +55,7 @@ class HalfCheetahVelEnv(DPMDPEnv):
     spec_of_task = VEL_SPEC
     default_schedule = staticmethod(vel_schedule)
 
-    def __init__(self, schedule: ScheduleLike | None = None, oracle: bool = False,
+    def __init__(self, schedule: ScheduleLike | None = None, oracle: bool = False, oracle_noise: float = 0.0,
                  episode_steps: int = EPISODE_STEPS, render_mode: str | None = None):
         # An unsupported render_mode is refused by _init_lifetime before anything is rendered.
         self.cheetah = HalfCheetahEnv(render_mode=render_mode)
@@ -65,7 +65,7 @@ class HalfCheetahVelEnv(DPMDPEnv):
         self.action_space = gym.spaces.Box(self.cheetah.action_space.low, self.cheetah.action_space.high,
                                            dtype=np.float32)
         self._init_lifetime(schedule if schedule is not None else self.default_schedule(), oracle,
-                            episode_steps, render_mode)
+                            episode_steps, render_mode, oracle_noise)
         self._target_velocity = 0.0
         self._cheetah_seed: int | None = None
         self._cheetah_info: dict[str, Any] = {}

@@ -150,7 +150,7 @@ class MinitaurMassEnv(DPMDPEnv):
 
     spec_of_task = MASS_SPEC
 
-    def __init__(self, schedule: ScheduleLike | None = None, oracle: bool = False,
+    def __init__(self, schedule: ScheduleLike | None = None, oracle: bool = False, oracle_noise: float = 0.0,
                  episode_steps: int = EPISODE_STEPS, render_mode: str | None = None):
         unbounded = np.full(8, np.inf)
         torque_limit = np.full(8, SENSED_TORQUE_LIMIT)
@@ -158,7 +158,7 @@ class MinitaurMassEnv(DPMDPEnv):
         self.observation_space = gym.spaces.Box(-high, high, dtype=np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(8,), dtype=np.float32)
         self._init_lifetime(schedule if schedule is not None else mass_schedule(), oracle,
-                            episode_steps, render_mode)
+                            episode_steps, render_mode, oracle_noise)
         self._client: BulletClient | None = BulletClient(connection_mode=pybullet.DIRECT)
         self._load_world()
         self._angles = np.zeros(8)

@@ -139,6 +139,7 @@ class OpenWorldEnv(DPMDPEnv):
 
     def __init__(self, segment_length: int = SEGMENT_LENGTH, red_per_cell: int = 4, blue_per_cell: int = 4,
                  max_obstacles_per_cell: int = 3, schedule: ScheduleLike | None = None, oracle: bool = False,
+                 oracle_noise: float = 0.0,
                  render_mode: str | None = None):
         self.segment_length = check_positive_int(segment_length, "segment_length")
         self.red_per_cell = _check_count(red_per_cell, "red_per_cell")
@@ -151,7 +152,7 @@ class OpenWorldEnv(DPMDPEnv):
         self.observation_space = gym.spaces.Box(low, high, dtype=np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self._init_lifetime(schedule if schedule is not None else open_world_schedule(), oracle,
-                            self.segment_length, render_mode)
+                            self.segment_length, render_mode, oracle_noise)
         self._per_cell = self.red_per_cell + self.blue_per_cell
         # Where the blue pellets and the obstacles start in the arrays over the stored objects.
         self._type_starts = np.array([self.red_per_cell, self._per_cell]) * len(_OFFSETS)

@@ -31,13 +31,13 @@ class PointReachEnv(DPMDPEnv):
 
     spec_of_task = GOAL_SPEC
 
-    def __init__(self, rate: float | None = None, schedule: ScheduleLike | None = None, oracle: bool = False,
+    def __init__(self, rate: float | None = None, schedule: ScheduleLike | None = None, oracle: bool = False, oracle_noise: float = 0.0,
                  episode_steps: int = EPISODE_STEPS, render_mode: str | None = None):
         self.observation_space = gym.spaces.Box(WORKSPACE_LOW.astype(np.float32),
                                                 WORKSPACE_HIGH.astype(np.float32), dtype=np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
         self._init_lifetime(reach_schedule(rate, schedule), oracle,
-                            episode_steps, render_mode)
+                            episode_steps, render_mode, oracle_noise)
         self.position = HAND_START.copy()
 
     def _reset_sim(self, task):

@@ -47,7 +47,7 @@ class SawyerReachEnv(DPMDPEnv):
     # One frame per step: Meta-World's step is 5 physics steps of 2.5 ms.
     metadata = {"render_modes": ["rgb_array"], "render_fps": 80}
 
-    def __init__(self, rate: float | None = None, schedule: ScheduleLike | None = None, oracle: bool = False,
+    def __init__(self, rate: float | None = None, schedule: ScheduleLike | None = None, oracle: bool = False, oracle_noise: float = 0.0,
                  episode_steps: int = EPISODE_STEPS, render_mode: str | None = None):
         # Meta-World clips the hand's observed position to this box, so no state can leave it.
         hand_space = SawyerReachEnvV3._HAND_SPACE
@@ -56,7 +56,7 @@ class SawyerReachEnv(DPMDPEnv):
                                                 dtype=np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
         self._init_lifetime(reach_schedule(rate, schedule), oracle,
-                            episode_steps, render_mode)
+                            episode_steps, render_mode, oracle_noise)
 
         self.sim = SawyerReachEnvV3(render_mode=render_mode, camera_name=CAMERA if render_mode else None,
                                     width=RENDER_SIZE, height=RENDER_SIZE)
