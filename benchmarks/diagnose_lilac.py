@@ -21,6 +21,10 @@ itself is not modified), this measures:
   the schedule away) and with that of another episode (the one half the replay away). The first is
   what the ELBO asks of the posterior: the reward of the states its own episode visited; the gap to the
   second says how finely the posterior and decoder together tell one step of the task's drift.
+- ``decoder_reward_error_off_path`` (reaching tasks): the same decoder with each episode's own
+  posterior mean, on the states of the episode half the replay away, against the reward those states
+  would have earned under the own episode's goal, -||s' - g||. Beside ``own_posterior`` it says whether
+  the posterior knows the goal, or only the reward along the path its episode took.
 - ``goal_readout_error`` (tasks with a goal): the mean distance between the true goal and the goal
   read from the stored episodes' posterior means by a 5-fold cross-validated linear map, in the
   goal's units.
@@ -159,6 +163,20 @@ def decoder_reward_errors(agent: LILACAgent, batch, transitions: torch.Tensor,
             "other_episode": error(every, posterior_means.roll(len(posterior_means) // 2, dims=0))}
 
 
+def decoder_off_path_error(agent: LILACAgent, batch, transitions: torch.Tensor, posterior_means: torch.Tensor,
+                           goals: np.ndarray) -> float:
+    """Mean |predicted - true reward| with each episode's posterior on another episode's states (the one
+    half the batch away), the truth being -||s' - g|| with the own episode's goal ``goals``."""
+    shift = len(posterior_means) // 2
+    inputs = agent.scales.decoder_input(transitions).roll(shift, dims=0)
+    next_obs, valid = batch.next_obs.roll(shift, dims=0), batch.mask.roll(shift, dims=0).bool()
+    spread, centre = agent.scales.targets.std[-1], agent.scales.targets.mean[-1]
+    with torch.no_grad():
+        out = agent.decoder(inputs, posterior_means.unsqueeze(1).expand(-1, inputs.shape[1], -1))
+    truth = -(next_obs - torch.as_tensor(goals, dtype=next_obs.dtype).unsqueeze(1)).norm(dim=-1)
+    return float((out[..., -1] * spread + centre - truth)[valid].abs().mean())
+
+
 def read_rows(folder: Path) -> list[dict[str, str]]:
     with open(folder / "episodes.csv", newline="") as handle:
         return list(csv.DictReader(handle))
@@ -190,9 +208,12 @@ def replay_analysis(trainer: Trainer, rows: list[dict[str, str]]) -> dict[str, f
         goals = np.array([[float(r[c]) for c in goal] for r in stored])
         readout = cross_validated_linear_prediction(means, goals)
         result["goal_readout_error"] = float(np.linalg.norm(readout - goals, axis=1).mean())
-    goal_size = len([c for c in rows[0] if c.startswith("task_goal_")])
-    if goal and batch.next_obs.shape[-1] == goal_size:  # the observation is the position the goal lives in
+    every_goal_column = [c for c in rows[0] if c.startswith("task_goal_")]
+    if goal and batch.next_obs.shape[-1] == len(every_goal_column):  # the observation is the goal's space
         result["goal_trilateration_r2"] = trilateration_r2(batch, goals, columns, goal)
+        full_goals = np.array([[float(r[c]) for c in every_goal_column] for r in stored])
+        result["decoder_reward_error_off_path"] = decoder_off_path_error(
+            agent, batch, transitions, torch.as_tensor(means), full_goals)
     return result
 
 
@@ -309,7 +330,8 @@ def main() -> None:
         print(f"{result['run']}: returns {result['returns']}; task probe linear {probe['linear']:.2f} "
               f"knn {probe['knn5']:.2f}; prior R2 stored state {result['prior_r2_stored_state']:.2f}, carried "
               f"{result['prior_r2_carried_state']:.2f}; trilateration {result.get('goal_trilateration_r2', float('nan')):.2f}; "
-              f"decoder reward error {result['decoder_reward_error']}; "
+              f"decoder reward error {result['decoder_reward_error']}, off path "
+              f"{result.get('decoder_reward_error_off_path', float('nan')):.4f}; "
               f"goal readout error {result.get('goal_readout_error', float('nan')):.4f}; "
               f"prior R2 by phase {[round(p['prior_r2'], 2) for p in result['prior_r2_by_phase']]}; "
               f"posterior task probe by phase "

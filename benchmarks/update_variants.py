@@ -6,6 +6,10 @@ so that a busy machine weighs on them alike:
 
 - ``eager``: the update as shipped (one backward, fused Adam);
 - ``compile``: the losses through ``torch.compile`` (inductor, default mode), compile time reported;
+- ``compile_cpp_wrapper``: the same with inductor's C++ wrapper (``cpp_wrapper``), which calls the
+  generated kernels from C++ instead of Python;
+- ``compile_max_autotune``: the same in ``mode="max-autotune-no-cudagraphs"`` (inductor benchmarks its
+  own C++ GEMM templates against the library's products and keeps the faster);
 - ``bf16``: the losses under ``torch.autocast("cpu", dtype=torch.bfloat16)`` (AMX matmuls where the
   CPU has them; parameters and optimizer stay float32);
 - ``matmul_bf16``: ``torch.set_float32_matmul_precision("medium")`` around the update (float32
@@ -51,6 +55,15 @@ def make_update(agent, loss_fn):
     return update
 
 
+def compiled(fn, name: str):
+    if name == "compile_cpp_wrapper":
+        # Passed with this compilation alone, not set in inductor's global config.
+        return torch.compile(fn, fullgraph=True, dynamic=False, options={"cpp_wrapper": True})
+    if name == "compile_max_autotune":
+        return torch.compile(fn, fullgraph=True, dynamic=False, mode="max-autotune-no-cudagraphs")
+    return torch.compile(fn)
+
+
 def variant(name: str):
     """A fresh agent and its update function for one variant."""
     agent, _ = ours("HalfCheetah-v5", "sac", {"hidden": [256, 256], "batch_size": 256}, 20)
@@ -64,7 +77,7 @@ def variant(name: str):
             losses = agent.model.losses(obs, action, reward, next_obs, terminated)
             return losses["critic_loss"] + losses["actor_loss"] + losses["alpha_loss"]
 
-    update = make_update(agent, torch.compile(total_loss) if name == "compile" else total_loss)
+    update = make_update(agent, compiled(total_loss, name) if name.startswith("compile") else total_loss)
     if name != "matmul_bf16":
         return update
 

@@ -64,11 +64,12 @@ def test_a_phase_whose_task_stands_still_has_no_probe():
     assert moving["posterior_task_probe_r2"] is not None
 
 
-def test_decoder_reward_error_is_in_reward_units_over_valid_steps():
+def constant_decoder_batch():
+    """An agent whose decoder predicts the running mean reward whatever z, and a batch of three
+    episodes whose last step is padding."""
     space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
     agent = LILACAgent(space, space, LILACConfig(hidden=[8], latent_dim=2, encoder_hidden=[4],
                                                  decoder_hidden=[4], prior_hidden=4), 0)
-    rng = np.random.default_rng(0)
     obs, next_obs = torch.randn(3, 4, 2), torch.randn(3, 4, 2)
     action, reward = torch.rand(3, 4, 2), torch.randn(3, 4)
     mask = torch.ones(3, 4)
@@ -81,7 +82,13 @@ def test_decoder_reward_error_is_in_reward_units_over_valid_steps():
     torch.nn.init.zeros_(agent.decoder.net[-1].bias)
     batch = EpisodeBatch(obs=obs, action=action, reward=reward, next_obs=next_obs,
                          terminated=torch.zeros(3, 4), mask=mask, lengths=mask.sum(1), extras={})
-    means = torch.as_tensor(rng.normal(size=(3, 2)), dtype=torch.float32)
+    means = torch.as_tensor(np.random.default_rng(0).normal(size=(3, 2)), dtype=torch.float32)
+    return agent, batch, transitions, means
+
+
+def test_decoder_reward_error_is_in_reward_units_over_valid_steps():
+    agent, batch, transitions, means = constant_decoder_batch()
+    reward, mask = batch.reward, batch.mask
     errors = diagnose_lilac.decoder_reward_errors(agent, batch, transitions, means)
     expected = float((reward[mask.bool()] - agent.scales.targets.mean[-1]).abs().mean())
     assert errors["own_posterior"] == pytest.approx(expected, rel=1e-5)
@@ -89,3 +96,16 @@ def test_decoder_reward_error_is_in_reward_units_over_valid_steps():
     # The next episode's latent is scored on the episodes that have one: the first two.
     first_two = float((reward[:2] - agent.scales.targets.mean[-1]).abs().mean())
     assert errors["next_episode"] == pytest.approx(first_two, rel=1e-5)
+
+
+def test_off_path_error_scores_another_episodes_states_against_the_own_goal():
+    agent, batch, transitions, means = constant_decoder_batch()
+    goals = np.array([[0.5, 0.0], [0.0, 0.5], [-0.5, -0.5]])
+    centre = float(agent.scales.targets.mean[-1])
+    # With three episodes the partner is one away: episode e is scored on episode e - 1's states.
+    errors = []
+    for e in range(3):
+        states = batch.next_obs[e - 1][batch.mask[e - 1].bool()].numpy()
+        errors += list(np.abs(centre + np.linalg.norm(states - goals[e], axis=1)))
+    assert diagnose_lilac.decoder_off_path_error(agent, batch, transitions, means, goals) == \
+        pytest.approx(np.mean(errors), rel=1e-5)
