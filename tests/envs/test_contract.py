@@ -146,9 +146,23 @@ def test_oracle_noise_is_fixed_per_task_and_leaves_the_lifetime_alone():
     np.testing.assert_array_equal(noisy.step(np.zeros(3, np.float32))[0][3:] - exact.reset(seed=7)[0][3:], errors[0])
 
 
+def test_oracle_noise_per_task_entry():
+    env = make("lilac/PointReach-v0", oracle=True, oracle_noise=[0.05, 0.05, 0.0])
+    errors = []
+    for episode in range(20):
+        obs, info = env.reset(seed=1 if episode == 0 else None)
+        errors.append(obs[3:] - info["task"]["goal"])
+    errors = np.array(errors)
+    assert np.all(np.abs(errors[:, 2]) < 1e-6)  # float32 rounding only
+    assert np.all(errors[:, :2].std(0) > 0.02)
+
+
 @pytest.mark.parametrize("kwargs, message", [({"oracle_noise": 0.1}, "needs oracle=True"),
                                              ({"oracle": True, "oracle_noise": -0.1}, ">= 0"),
-                                             ({"oracle": True, "oracle_noise": float("nan")}, ">= 0")])
+                                             ({"oracle": True, "oracle_noise": float("nan")}, ">= 0"),
+                                             ({"oracle": True, "oracle_noise": [0.1, 0.1]}, "list of 3"),
+                                             ({"oracle": True, "oracle_noise": "0.1"}, "list of 3"),
+                                             ({"oracle": True, "oracle_noise": [[0.1, 0.1, 0.1]]}, "list of 3")])
 def test_bad_oracle_noise_is_refused(kwargs, message):
     with pytest.raises(ValueError, match=message):
         make("lilac/PointReach-v0", **kwargs)

@@ -10,14 +10,14 @@ Conventions (one interface for every environment):
 - ``reset(seed=s)`` restarts the lifetime (task index back to the first, schedule reseeded);
   ``reset(options={"task_index": k})`` makes the coming episode's index k.
 - ``oracle=True`` appends the flattened task to the observation; ``oracle_noise=sigma`` adds to it
-  Gaussian noise of standard deviation sigma (in the task's own units), drawn once per task, as if
-  the task were known only to that precision.
+  Gaussian noise of standard deviation sigma (in the task's own units; one value, or one per entry of
+  the flattened task), drawn once per task, as if the task were known only to that precision.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -84,13 +84,20 @@ def check_positive_int(value: Any, name: str) -> int:
 ORACLE_NOISE_STREAM = 0x0AC1E
 
 
-def check_oracle_noise(value: Any, oracle: bool) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
-            or not math.isfinite(value) or value < 0:
-        raise ValueError(f"oracle_noise must be a finite number >= 0, got {value!r}")
-    if value > 0 and not oracle:
+def check_oracle_noise(value: Any, oracle: bool, size: int) -> np.ndarray | None:
+    """The noise's standard deviation per entry of the flattened task, or None for an exact oracle."""
+    entries = np.atleast_1d(np.array(value, dtype=object))
+    numeric = all(isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) for v in entries)
+    if not numeric or entries.ndim != 1 or len(entries) not in (1, size) \
+            or not all(math.isfinite(v) and v >= 0 for v in entries):
+        raise ValueError(f"oracle_noise must be a finite number >= 0 or a list of {size} of them (one per task "
+                         f"entry), got {value!r}")
+    std = np.broadcast_to(entries.astype(np.float64), (size,)).copy()
+    if not std.any():
+        return None
+    if not oracle:
         raise ValueError(f"oracle_noise={value!r} perturbs the oracle's task observation and needs oracle=True")
-    return float(value)
+    return std
 
 
 def check_schedule(schedule: Any, spec: TaskSpec, first_index: int = 1) -> Schedule:
@@ -170,7 +177,7 @@ class DPMDPEnv(gym.Env):
     first_task_index = 1
 
     def _init_lifetime(self, schedule: ScheduleLike, oracle: bool, episode_steps: int,
-                       render_mode: str | None, oracle_noise: float = 0.0) -> None:
+                       render_mode: str | None, oracle_noise: float | Sequence[float] = 0.0) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, "
                              f"got {render_mode!r}")
@@ -178,7 +185,7 @@ class DPMDPEnv(gym.Env):
             raise ValueError(f"oracle must be True or False, got {oracle!r}")
         self.render_mode = render_mode
         self.oracle = bool(oracle)
-        self.oracle_noise = check_oracle_noise(oracle_noise, self.oracle)
+        self.oracle_noise = check_oracle_noise(oracle_noise, self.oracle, self.spec_of_task.size)
         self._oracle_error: tuple[tuple[int, int], np.ndarray] | None = None
         self.episode_steps = check_positive_int(episode_steps, "episode_steps")
         self.lifetime = TaskLifetime(self.spec_of_task, schedule, self.first_task_index)
@@ -204,7 +211,7 @@ class DPMDPEnv(gym.Env):
         if not self.oracle:
             return state
         task = self.spec_of_task.flatten(self.lifetime.task)
-        return np.concatenate([state, task + self._task_error() if self.oracle_noise else task])
+        return np.concatenate([state, task + self._task_error() if self.oracle_noise is not None else task])
 
     def _task_error(self) -> np.ndarray:
         """The current task's oracle noise: a function of the lifetime's seed and the task index alone,
@@ -213,7 +220,7 @@ class DPMDPEnv(gym.Env):
         key = (self.lifetime.seed, self.lifetime.index)
         if self._oracle_error is None or self._oracle_error[0] != key:
             rng = np.random.default_rng([ORACLE_NOISE_STREAM, *key])
-            self._oracle_error = (key, rng.normal(0.0, self.oracle_noise, self.spec_of_task.size).astype(np.float32))
+            self._oracle_error = (key, rng.normal(0.0, self.oracle_noise).astype(np.float32))
         return self._oracle_error[1]
 
     def _start_task(self, seed: int | None, options: Mapping[str, Any] | None) -> Task:
