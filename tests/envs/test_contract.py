@@ -146,6 +146,22 @@ def test_oracle_noise_is_fixed_per_task_and_leaves_the_lifetime_alone():
     np.testing.assert_array_equal(noisy.step(np.zeros(3, np.float32))[0][3:] - exact.reset(seed=7)[0][3:], errors[0])
 
 
+@pytest.mark.parametrize("env_id", ALL_IDS)
+def test_check_env_noisy_oracle(env_id):
+    env = make(env_id, oracle=True, oracle_noise=0.1)
+    check_env(env.unwrapped, skip_render_check=True)
+    env.close()
+
+
+def test_noisy_oracle_at_the_task_bounds_stays_in_its_space():
+    env = make("lilac/PointReach-v0", oracle=True, oracle_noise=[0.05, 0.0, 0.0],
+               schedule=ConstantSchedule({"goal": np.array([0.5, 0.0, 0.2])}))
+    for episode in range(10):
+        obs, _ = env.reset(seed=0 if episode == 0 else None)
+        assert env.observation_space.contains(obs)
+    assert np.isinf(env.observation_space.high[3]) and env.observation_space.high[4] == 0.5
+
+
 def test_oracle_noise_per_task_entry():
     env = make("lilac/PointReach-v0", oracle=True, oracle_noise=[0.05, 0.05, 0.0])
     errors = []

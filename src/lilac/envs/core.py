@@ -67,9 +67,12 @@ class TaskSpec:
         return np.concatenate(low).astype(np.float32), np.concatenate(high).astype(np.float32)
 
 
-def oracle_space(base: gym.spaces.Box, spec: TaskSpec) -> gym.spaces.Box:
-    """The observation space with the flattened task appended."""
+def oracle_space(base: gym.spaces.Box, spec: TaskSpec, noise_std: np.ndarray | None = None) -> gym.spaces.Box:
+    """The observation space with the flattened task appended; the entries given Gaussian noise
+    (``noise_std`` > 0) are unbounded, as a task near its bounds plus noise can leave them."""
     low, high = spec.bounds()
+    if noise_std is not None:
+        low, high = np.where(noise_std > 0, -np.inf, low), np.where(noise_std > 0, np.inf, high)
     return gym.spaces.Box(np.concatenate([base.low, low]).astype(np.float32),
                           np.concatenate([base.high, high]).astype(np.float32), dtype=np.float32)
 
@@ -191,7 +194,7 @@ class DPMDPEnv(gym.Env):
         self.lifetime = TaskLifetime(self.spec_of_task, schedule, self.first_task_index)
         self.state_space = self.observation_space
         if self.oracle:
-            self.observation_space = oracle_space(self.observation_space, self.spec_of_task)
+            self.observation_space = oracle_space(self.observation_space, self.spec_of_task, self.oracle_noise)
         self._elapsed = 0
 
     # -- subclass hooks ------------------------------------------------------------------------
