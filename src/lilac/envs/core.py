@@ -67,7 +67,8 @@ class TaskSpec:
         return np.concatenate(low).astype(np.float32), np.concatenate(high).astype(np.float32)
 
 
-def oracle_space(base: gym.spaces.Box, spec: TaskSpec, noise_std: np.ndarray | None = None) -> gym.spaces.Box:
+def oracle_space(base: gym.spaces.Box, spec: TaskSpec,
+                 noise_std: np.ndarray | None = None) -> gym.spaces.Box:
     """The observation space with the flattened task appended; the entries given Gaussian noise
     (``noise_std`` > 0) are unbounded, as a task near its bounds plus noise can leave them."""
     low, high = spec.bounds()
@@ -83,14 +84,16 @@ def check_positive_int(value: Any, name: str) -> int:
     return int(value)
 
 
-#: Mixed into the oracle noise's seed so that its stream differs from any other drawn from the lifetime's seed.
+#: Mixed into the oracle noise's seed so that its stream differs from any other drawn from the
+#: lifetime's seed.
 ORACLE_NOISE_STREAM = 0x0AC1E
 
 
 def check_oracle_noise(value: Any, oracle: bool, size: int) -> np.ndarray | None:
     """The noise's standard deviation per entry of the flattened task, or None for an exact oracle."""
     entries = np.atleast_1d(np.array(value, dtype=object))
-    numeric = all(isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) for v in entries)
+    numeric = all(isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+                  for v in entries)
     if not numeric or entries.ndim != 1 or len(entries) not in (1, size) \
             or not all(math.isfinite(v) and v >= 0 for v in entries):
         raise ValueError(f"oracle_noise must be a finite number >= 0 or a list of {size} of them (one per task "
@@ -99,7 +102,8 @@ def check_oracle_noise(value: Any, oracle: bool, size: int) -> np.ndarray | None
     if not std.any():
         return None
     if not oracle:
-        raise ValueError(f"oracle_noise={value!r} perturbs the oracle's task observation and needs oracle=True")
+        raise ValueError(f"oracle_noise={value!r} perturbs the oracle's task observation and needs "
+                         f"oracle=True")
     return std
 
 
@@ -194,7 +198,8 @@ class DPMDPEnv(gym.Env):
         self.lifetime = TaskLifetime(self.spec_of_task, schedule, self.first_task_index)
         self.state_space = self.observation_space
         if self.oracle:
-            self.observation_space = oracle_space(self.observation_space, self.spec_of_task, self.oracle_noise)
+            self.observation_space = oracle_space(self.observation_space, self.spec_of_task,
+                                                  self.oracle_noise)
         self._elapsed = 0
 
     # -- subclass hooks ------------------------------------------------------------------------

@@ -9,6 +9,7 @@ the torso along +x with a constant force f_w = 10 + 10 sin(0.2 i) newtons for th
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -55,8 +56,9 @@ class HalfCheetahVelEnv(DPMDPEnv):
     spec_of_task = VEL_SPEC
     default_schedule = staticmethod(vel_schedule)
 
-    def __init__(self, schedule: ScheduleLike | None = None, oracle: bool = False, oracle_noise: float = 0.0,
-                 episode_steps: int = EPISODE_STEPS, render_mode: str | None = None):
+    def __init__(self, schedule: ScheduleLike | None = None, oracle: bool = False,
+                 oracle_noise: float | Sequence[float] = 0.0, episode_steps: int = EPISODE_STEPS,
+                 render_mode: str | None = None):
         # An unsupported render_mode is refused by _init_lifetime before anything is rendered.
         self.cheetah = HalfCheetahEnv(render_mode=render_mode)
         inner = self.cheetah.observation_space

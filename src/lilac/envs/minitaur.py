@@ -50,6 +50,7 @@ length), and the base orientation in the observation, which the paper's state do
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -150,8 +151,9 @@ class MinitaurMassEnv(DPMDPEnv):
 
     spec_of_task = MASS_SPEC
 
-    def __init__(self, schedule: ScheduleLike | None = None, oracle: bool = False, oracle_noise: float = 0.0,
-                 episode_steps: int = EPISODE_STEPS, render_mode: str | None = None):
+    def __init__(self, schedule: ScheduleLike | None = None, oracle: bool = False,
+                 oracle_noise: float | Sequence[float] = 0.0, episode_steps: int = EPISODE_STEPS,
+                 render_mode: str | None = None):
         unbounded = np.full(8, np.inf)
         torque_limit = np.full(8, SENSED_TORQUE_LIMIT)
         high = np.concatenate([unbounded, unbounded, torque_limit]).astype(np.float32)

@@ -54,7 +54,7 @@ checkpoint continues it exactly.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -139,7 +139,7 @@ class OpenWorldEnv(DPMDPEnv):
 
     def __init__(self, segment_length: int = SEGMENT_LENGTH, red_per_cell: int = 4, blue_per_cell: int = 4,
                  max_obstacles_per_cell: int = 3, schedule: ScheduleLike | None = None, oracle: bool = False,
-                 oracle_noise: float = 0.0,
+                 oracle_noise: float | Sequence[float] = 0.0,
                  render_mode: str | None = None):
         self.segment_length = check_positive_int(segment_length, "segment_length")
         self.red_per_cell = _check_count(red_per_cell, "red_per_cell")

@@ -8,6 +8,8 @@ demonstrations and learning checks.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import gymnasium as gym
 import numpy as np
 
@@ -31,8 +33,9 @@ class PointReachEnv(DPMDPEnv):
 
     spec_of_task = GOAL_SPEC
 
-    def __init__(self, rate: float | None = None, schedule: ScheduleLike | None = None, oracle: bool = False, oracle_noise: float = 0.0,
-                 episode_steps: int = EPISODE_STEPS, render_mode: str | None = None):
+    def __init__(self, rate: float | None = None, schedule: ScheduleLike | None = None, oracle: bool = False,
+                 oracle_noise: float | Sequence[float] = 0.0, episode_steps: int = EPISODE_STEPS,
+                 render_mode: str | None = None):
         self.observation_space = gym.spaces.Box(WORKSPACE_LOW.astype(np.float32),
                                                 WORKSPACE_HIGH.astype(np.float32), dtype=np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)

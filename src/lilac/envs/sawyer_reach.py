@@ -10,6 +10,7 @@ moved to s_g after each reset so that renders show it.
 from __future__ import annotations
 
 import sys
+from collections.abc import Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -47,8 +48,9 @@ class SawyerReachEnv(DPMDPEnv):
     # One frame per step: Meta-World's step is 5 physics steps of 2.5 ms.
     metadata = {"render_modes": ["rgb_array"], "render_fps": 80}
 
-    def __init__(self, rate: float | None = None, schedule: ScheduleLike | None = None, oracle: bool = False, oracle_noise: float = 0.0,
-                 episode_steps: int = EPISODE_STEPS, render_mode: str | None = None):
+    def __init__(self, rate: float | None = None, schedule: ScheduleLike | None = None, oracle: bool = False,
+                 oracle_noise: float | Sequence[float] = 0.0, episode_steps: int = EPISODE_STEPS,
+                 render_mode: str | None = None):
         # Meta-World clips the hand's observed position to this box, so no state can leave it.
         hand_space = SawyerReachEnvV3._HAND_SPACE
         self.observation_space = gym.spaces.Box((hand_space.low - FRAME_OFFSET).astype(np.float32),
