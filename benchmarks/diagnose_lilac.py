@@ -144,18 +144,24 @@ def cross_validated_linear_r2(features: np.ndarray, targets: np.ndarray, folds: 
     return r2(cross_validated_linear_prediction(features, targets, folds), targets)
 
 
+def decoded_reward(agent: LILACAgent, inputs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+    """The decoder's predicted reward, in reward units, for (episodes, steps, .) standardised decoder
+    inputs and one latent per episode."""
+    with torch.no_grad():
+        out = agent.decoder(inputs, z.unsqueeze(1).expand(-1, inputs.shape[1], -1))
+    return out[..., -1] * agent.scales.targets.std[-1] + agent.scales.targets.mean[-1]
+
+
 def decoder_reward_errors(agent: LILACAgent, batch, transitions: torch.Tensor,
                           posterior_means: torch.Tensor) -> dict[str, float]:
     """Mean |predicted - true reward| of the decoder over the episodes' transitions (``transition_rows``
     of ``batch``, consecutive episodes in order), in reward units, with each episode's own posterior
     mean, with the next episode's and with that of the episode half the batch away."""
     inputs, valid = agent.scales.decoder_input(transitions), batch.mask.bool()
-    spread, centre = agent.scales.targets.std[-1], agent.scales.targets.mean[-1]
 
     def error(episodes: slice, z: torch.Tensor) -> float:
-        with torch.no_grad():
-            out = agent.decoder(inputs[episodes], z.unsqueeze(1).expand(-1, inputs.shape[1], -1))
-        return float((out[..., -1] * spread + centre - batch.reward[episodes])[valid[episodes]].abs().mean())
+        predicted = decoded_reward(agent, inputs[episodes], z)
+        return float((predicted - batch.reward[episodes])[valid[episodes]].abs().mean())
 
     every, but_last = slice(None), slice(0, -1)
     return {"own_posterior": error(every, posterior_means),
@@ -170,11 +176,8 @@ def decoder_off_path_error(agent: LILACAgent, batch, transitions: torch.Tensor, 
     shift = len(posterior_means) // 2
     inputs = agent.scales.decoder_input(transitions).roll(shift, dims=0)
     next_obs, valid = batch.next_obs.roll(shift, dims=0), batch.mask.roll(shift, dims=0).bool()
-    spread, centre = agent.scales.targets.std[-1], agent.scales.targets.mean[-1]
-    with torch.no_grad():
-        out = agent.decoder(inputs, posterior_means.unsqueeze(1).expand(-1, inputs.shape[1], -1))
     truth = -(next_obs - torch.as_tensor(goals, dtype=next_obs.dtype).unsqueeze(1)).norm(dim=-1)
-    return float((out[..., -1] * spread + centre - truth)[valid].abs().mean())
+    return float((decoded_reward(agent, inputs, posterior_means) - truth)[valid].abs().mean())
 
 
 def read_rows(folder: Path) -> list[dict[str, str]]:
