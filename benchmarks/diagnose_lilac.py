@@ -59,7 +59,7 @@ import numpy as np
 import torch
 
 from lilac.agents.distributions import DiagGaussian
-from lilac.agents.lilac import EpisodeEncoder, LILACAgent, RunningPool, transition_rows
+from lilac.agents.lilac import Decoder, EpisodeEncoder, LILACAgent, RunningPool, TransitionScales, transition_rows
 from lilac.train import Trainer, atomic_write_bytes, restore_run
 
 
@@ -144,23 +144,23 @@ def cross_validated_linear_r2(features: np.ndarray, targets: np.ndarray, folds: 
     return r2(cross_validated_linear_prediction(features, targets, folds), targets)
 
 
-def decoded_reward(agent: LILACAgent, inputs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+def decoded_reward(decoder: Decoder, scales: TransitionScales, inputs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
     """The decoder's predicted reward, in reward units, for (episodes, steps, .) standardised decoder
     inputs and one latent per episode."""
     with torch.no_grad():
-        out = agent.decoder(inputs, z.unsqueeze(1).expand(-1, inputs.shape[1], -1))
-    return out[..., -1] * agent.scales.targets.std[-1] + agent.scales.targets.mean[-1]
+        out = decoder(inputs, z.unsqueeze(1).expand(-1, inputs.shape[1], -1))
+    return out[..., -1] * scales.targets.std[-1] + scales.targets.mean[-1]
 
 
-def decoder_reward_errors(agent: LILACAgent, batch, transitions: torch.Tensor,
+def decoder_reward_errors(decoder: Decoder, scales: TransitionScales, batch, transitions: torch.Tensor,
                           posterior_means: torch.Tensor) -> dict[str, float]:
     """Mean |predicted - true reward| of the decoder over the episodes' transitions (``transition_rows``
     of ``batch``, consecutive episodes in order), in reward units, with each episode's own posterior
     mean, with the next episode's and with that of the episode half the batch away."""
-    inputs, valid = agent.scales.decoder_input(transitions), batch.mask.bool()
+    inputs, valid = scales.decoder_input(transitions), batch.mask.bool()
 
     def error(episodes: slice, z: torch.Tensor) -> float:
-        predicted = decoded_reward(agent, inputs[episodes], z)
+        predicted = decoded_reward(decoder, scales, inputs[episodes], z)
         return float((predicted - batch.reward[episodes])[valid[episodes]].abs().mean())
 
     every, but_last = slice(None), slice(0, -1)
@@ -169,15 +169,15 @@ def decoder_reward_errors(agent: LILACAgent, batch, transitions: torch.Tensor,
             "other_episode": error(every, posterior_means.roll(len(posterior_means) // 2, dims=0))}
 
 
-def decoder_off_path_error(agent: LILACAgent, batch, transitions: torch.Tensor, posterior_means: torch.Tensor,
-                           goals: np.ndarray) -> float:
+def decoder_off_path_error(decoder: Decoder, scales: TransitionScales, batch, transitions: torch.Tensor,
+                           posterior_means: torch.Tensor, goals: np.ndarray) -> float:
     """Mean |predicted - true reward| with each episode's posterior on another episode's states (the one
     half the batch away), the truth being -||s' - g|| with the own episode's goal ``goals``."""
     shift = len(posterior_means) // 2
-    inputs = agent.scales.decoder_input(transitions).roll(shift, dims=0)
+    inputs = scales.decoder_input(transitions).roll(shift, dims=0)
     next_obs, valid = batch.next_obs.roll(shift, dims=0), batch.mask.roll(shift, dims=0).bool()
     truth = -(next_obs - torch.as_tensor(goals, dtype=next_obs.dtype).unsqueeze(1)).norm(dim=-1)
-    return float((decoded_reward(agent, inputs, posterior_means) - truth)[valid].abs().mean())
+    return float((decoded_reward(decoder, scales, inputs, posterior_means) - truth)[valid].abs().mean())
 
 
 def read_rows(folder: Path) -> list[dict[str, str]]:
@@ -205,7 +205,8 @@ def replay_analysis(trainer: Trainer, rows: list[dict[str, str]]) -> dict[str, f
                                                    "task_probe_r2": held_out_probes(means, task),
                                                    **prior_r2_stored_and_carried(agent, batch, means),
                                                    "decoder_reward_error": decoder_reward_errors(
-                                                       agent, batch, transitions, torch.as_tensor(means))}
+                                                       agent.decoder, agent.scales, batch, transitions,
+                                                       torch.as_tensor(means))}
     goal = [c for c in columns if c.startswith("task_goal_")]
     if goal:
         goals = np.array([[float(r[c]) for c in goal] for r in stored])
@@ -216,7 +217,7 @@ def replay_analysis(trainer: Trainer, rows: list[dict[str, str]]) -> dict[str, f
         result["goal_trilateration_r2"] = trilateration_r2(batch, goals, columns, goal)
         full_goals = np.array([[float(r[c]) for c in every_goal_column] for r in stored])
         result["decoder_reward_error_off_path"] = decoder_off_path_error(
-            agent, batch, transitions, torch.as_tensor(means), full_goals)
+            agent.decoder, agent.scales, batch, transitions, torch.as_tensor(means), full_goals)
     return result
 
 

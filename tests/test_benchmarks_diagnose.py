@@ -89,7 +89,7 @@ def constant_decoder_batch():
 def test_decoder_reward_error_is_in_reward_units_over_valid_steps():
     agent, batch, transitions, means = constant_decoder_batch()
     reward, mask = batch.reward, batch.mask
-    errors = diagnose_lilac.decoder_reward_errors(agent, batch, transitions, means)
+    errors = diagnose_lilac.decoder_reward_errors(agent.decoder, agent.scales, batch, transitions, means)
     expected = float((reward[mask.bool()] - agent.scales.targets.mean[-1]).abs().mean())
     assert errors["own_posterior"] == pytest.approx(expected, rel=1e-5)
     assert errors["other_episode"] == pytest.approx(expected, rel=1e-5)
@@ -107,5 +107,5 @@ def test_off_path_error_scores_another_episodes_states_against_the_own_goal():
     for e in range(3):
         states = batch.next_obs[e - 1][batch.mask[e - 1].bool()].numpy()
         errors += list(np.abs(centre + np.linalg.norm(states - goals[e], axis=1)))
-    assert diagnose_lilac.decoder_off_path_error(agent, batch, transitions, means, goals) == \
+    assert diagnose_lilac.decoder_off_path_error(agent.decoder, agent.scales, batch, transitions, means, goals) == \
         pytest.approx(np.mean(errors), rel=1e-5)
