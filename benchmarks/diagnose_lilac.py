@@ -59,7 +59,14 @@ import numpy as np
 import torch
 
 from lilac.agents.distributions import DiagGaussian
-from lilac.agents.lilac import Decoder, EpisodeEncoder, LILACAgent, RunningPool, TransitionScales, transition_rows
+from lilac.agents.lilac import (
+    Decoder,
+    EpisodeEncoder,
+    LILACAgent,
+    RunningPool,
+    TransitionScales,
+    transition_rows,
+)
 from lilac.train import Trainer, atomic_write_bytes, restore_run
 
 

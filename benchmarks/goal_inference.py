@@ -45,12 +45,17 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from diagnose_lilac import decoder_off_path_error, decoder_reward_errors, load_run, read_rows, varying_task_columns
+from diagnose_lilac import (
+    decoder_off_path_error,
+    decoder_reward_errors,
+    load_run,
+    read_rows,
+    varying_task_columns,
+)
 from lilac.agents.distributions import DiagGaussian, kl_divergence
 from lilac.agents.lilac import Decoder, EpisodeEncoder, LILACAgent, TransitionScales, transition_rows
 from lilac.agents.replay import EpisodeReplay
 from lilac.train import atomic_write_bytes
-
 
 OBJECTIVES = ("elbo", "supervised", "true_goal")
 
