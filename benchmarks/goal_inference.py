@@ -13,7 +13,9 @@ in the run's own standardised units. With ``"objective": "supervised"`` the enco
 regressed on the true goal (standardised): what the architecture can represent, not what the ELBO
 makes it learn. With ``"objective": "true_goal"`` there is no encoder: the decoder is fitted with the
 standardised true goal as its z, which says how well the decoder's objective can fit, and tell apart,
-the rewards of these episodes when z is exact.
+the rewards of these episodes when z is exact. With ``"supervised_warm_start": true`` an ELBO
+variant's encoder first regresses its latent's first entries on the goal for as many steps, then
+trains by the ELBO: whether the ELBO keeps a precise goal it is handed.
 Then every stored episode is encoded whole, a linear map from the posterior means to the goal is
 fitted on the training episodes, and the distance between the mapped and the true goal is averaged
 over the held-out quarter (``goal_error``, in the goal's units: metres on Sawyer Reaching).
@@ -78,10 +80,13 @@ class GoalInferenceVariant:
     objective: str = "elbo"                                           # "elbo", "supervised" or "true_goal"
     sample_latent: bool = True                                        # the decoder reads a sample of q, not its mean
     decode_state: bool = True                                         # J_dec scores s' - s as well as r
+    supervised_warm_start: bool = False                               # regress z's first entries on the goal first
 
     def __post_init__(self):
         if self.objective not in OBJECTIVES:
             raise SystemExit(f"a variant's objective must be one of {OBJECTIVES}, got {self.objective!r}")
+        if self.supervised_warm_start and self.objective != "elbo":
+            raise SystemExit(f"supervised_warm_start applies to the 'elbo' objective, not {self.objective!r}")
 
     @classmethod
     def from_json(cls, text: str) -> GoalInferenceVariant:
@@ -187,15 +192,17 @@ def fit_variant(variant: GoalInferenceVariant, episodes: StoredEpisodes, train: 
     optimizer = torch.optim.Adam(groups)
     standard = DiagGaussian(torch.zeros(latent_dim), torch.zeros(latent_dim))
     train_positions = torch.as_tensor(train)
-    for _ in range(steps):
+    # A warm start asks whether the ELBO keeps a precise goal it is given, or loses it again.
+    objectives = ["supervised"] * variant.supervised_warm_start + [variant.objective]
+    for objective in (o for o in objectives for _ in range(steps)):
         picked = train_positions[torch.randint(len(train), (variant.episodes_per_step,), generator=generator)]
         goal = (episodes.goals[picked] - goal_mean) / goal_scale
         if fitted.encoder is not None:
             context = episodes.replay.gather_episodes(picked.tolist(), variant.context_steps, generator)
             rows, _ = transition_rows(context.obs, context.action, context.reward, context.next_obs)
             posterior = fitted.encoder(episodes.scales.transition(rows), context.mask)
-        if variant.objective == "supervised":
-            loss = (posterior.mean - goal).pow(2).mean()
+        if objective == "supervised":
+            loss = (posterior.mean[:, :goal_dim] - goal).pow(2).mean()
         else:
             # The decoder scores other draws of the same episodes than the encoder read.
             scored = episodes.replay.gather_episodes(picked.tolist(), variant.context_steps, generator)
