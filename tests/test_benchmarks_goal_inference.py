@@ -43,7 +43,8 @@ def test_read_out_of_latents_that_carry_nothing_is_the_distance_to_the_mean_goal
 
 
 @pytest.mark.parametrize("text, named", [("{", "JSON object"), ('{"widht": 3}', "widht"), ("[1, 2]", "[1, 2]"),
-                                         ('{"objective": "oracle"}', "'oracle'")])
+                                         ('{"objective": "oracle"}', "'oracle'"),
+                                         ('{"objective": "true_goal", "supervised_warm_start": true}', "'true_goal'")])
 def test_bad_variants_are_refused_with_what_was_wrong(text, named):
     with pytest.raises(SystemExit, match=named.replace("[", r"\[").replace("]", r"\]")):
         GoalInferenceVariant.from_json(text)
@@ -52,12 +53,15 @@ def test_bad_variants_are_refused_with_what_was_wrong(text, named):
 def test_every_objective_fits_and_reports_its_errors(lilac_run):
     variants = [GoalInferenceVariant(name=o, objective=o, encoder_hidden=[8], decoder_hidden=[8], latent_dim=2,
                                      context_steps=8, episodes_per_step=4) for o in goal_inference.OBJECTIVES]
+    variants.append(GoalInferenceVariant(name="warm", supervised_warm_start=True, encoder_hidden=[8], decoder_hidden=[8],
+                                         latent_dim=3, context_steps=8, episodes_per_step=4))
     result = evaluate_run(lilac_run, variants, steps=20, seed=0)
     assert result["episodes"] == 24 and result["held_out"] == 6
     fitted = {v["name"]: v for v in result["variants"]}
     assert set(fitted["elbo"]) >= {"goal_error", "decoder_reward_error", "decoder_reward_error_off_path"}
     assert "decoder_reward_error" not in fitted["supervised"] and "goal_error" in fitted["supervised"]
     assert "goal_error" not in fitted["true_goal"] and "decoder_reward_error_off_path" in fitted["true_goal"]
+    assert set(fitted["warm"]) >= {"goal_error", "decoder_reward_error"}
     metrics = ("goal_error", "goal_error_train", "decoder_reward_error", "decoder_reward_error_off_path")
     values = [v[k] for v in fitted.values() for k in metrics if k in v]
     assert values and all(math.isfinite(x) and x >= 0 for x in values)
