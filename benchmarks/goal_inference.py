@@ -15,7 +15,11 @@ makes it learn. With ``"objective": "true_goal"`` there is no encoder: the decod
 standardised true goal as its z, which says how well the decoder's objective can fit, and tell apart,
 the rewards of these episodes when z is exact. With ``"supervised_warm_start": true`` an ELBO
 variant's encoder first regresses its latent's first entries on the goal for as many steps, then
-trains by the ELBO: whether the ELBO keeps a precise goal it is handed.
+trains by the ELBO: whether the ELBO keeps a precise goal it is handed. With
+``"scored_episode_offset": k`` J_dec scores, with each episode's latent, the transitions of the
+episode k places later (both from the training quarters): an objective that no longer lets the
+decoder read the goal from the states of the path the encoder saw, at the price of the task's drift
+over k episodes. It is not LILAC's J_dec; it asks whether that is what holds the goal loose.
 Then every stored episode is encoded whole, a linear map from the posterior means to the goal is
 fitted on the training episodes, and the distance between the mapped and the true goal is averaged
 over the held-out quarter (``goal_error``, in the goal's units: metres on Sawyer Reaching).
@@ -81,10 +85,13 @@ class GoalInferenceVariant:
     sample_latent: bool = True                                        # the decoder reads a sample of q, not its mean
     decode_state: bool = True                                         # J_dec scores s' - s as well as r
     supervised_warm_start: bool = False                               # regress z's first entries on the goal first
+    scored_episode_offset: int = 0                                    # J_dec scores the episode this many later
 
     def __post_init__(self):
         if self.objective not in OBJECTIVES:
             raise SystemExit(f"a variant's objective must be one of {OBJECTIVES}, got {self.objective!r}")
+        if self.scored_episode_offset < 0:
+            raise SystemExit(f"scored_episode_offset must be 0 or more, got {self.scored_episode_offset}")
         if self.supervised_warm_start and self.objective != "elbo":
             raise SystemExit(f"supervised_warm_start applies to the 'elbo' objective, not {self.objective!r}")
 
@@ -191,11 +198,15 @@ def fit_variant(variant: GoalInferenceVariant, episodes: StoredEpisodes, train: 
               for net, lr in ((fitted.encoder, variant.lr), (fitted.decoder, variant.decoder_lr)) if net is not None]
     optimizer = torch.optim.Adam(groups)
     standard = DiagGaussian(torch.zeros(latent_dim), torch.zeros(latent_dim))
-    train_positions = torch.as_tensor(train)
+    # With an offset, only training episodes whose partner is a training episode too are drawn.
+    offset = variant.scored_episode_offset
+    train_positions = torch.as_tensor(np.intersect1d(train, train - offset) if offset else train)
+    if not len(train_positions):
+        raise SystemExit(f"no training episode has a training episode {offset} places later")
     # A warm start asks whether the ELBO keeps a precise goal it is given, or loses it again.
     objectives = ["supervised"] * variant.supervised_warm_start + [variant.objective]
     for objective in (o for o in objectives for _ in range(steps)):
-        picked = train_positions[torch.randint(len(train), (variant.episodes_per_step,), generator=generator)]
+        picked = train_positions[torch.randint(len(train_positions), (variant.episodes_per_step,), generator=generator)]
         goal = (episodes.goals[picked] - goal_mean) / goal_scale
         if fitted.encoder is not None:
             context = episodes.replay.gather_episodes(picked.tolist(), variant.context_steps, generator)
@@ -204,8 +215,8 @@ def fit_variant(variant: GoalInferenceVariant, episodes: StoredEpisodes, train: 
         if objective == "supervised":
             loss = (posterior.mean[:, :goal_dim] - goal).pow(2).mean()
         else:
-            # The decoder scores other draws of the same episodes than the encoder read.
-            scored = episodes.replay.gather_episodes(picked.tolist(), variant.context_steps, generator)
+            # The decoder scores other draws of the same episodes than the encoder read (or of later ones).
+            scored = episodes.replay.gather_episodes((picked + offset).tolist(), variant.context_steps, generator)
             rows, targets = transition_rows(scored.obs, scored.action, scored.reward, scored.next_obs)
             z = goal if fitted.encoder is None else posterior.rsample() if variant.sample_latent else posterior.mean
             predicted = fitted.decoder(episodes.scales.decoder_input(rows), z.unsqueeze(1).expand(-1, rows.shape[1], -1))
