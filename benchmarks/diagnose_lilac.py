@@ -124,26 +124,29 @@ def r2(prediction: np.ndarray, target: np.ndarray) -> float:
     return float(1.0 - ((prediction - target) ** 2).sum() / ((target - target.mean(0)) ** 2).sum())
 
 
+def linear_map(features: np.ndarray, targets: np.ndarray, fitted_on: np.ndarray) -> np.ndarray:
+    """The predictions, for every row, of the least-squares affine map from ``features`` to ``targets``
+    fitted on the rows ``fitted_on`` alone."""
+    design = np.c_[features, np.ones(len(features))]
+    return design @ np.linalg.lstsq(design[fitted_on], targets[fitted_on], rcond=None)[0]
+
+
 def held_out_probes(features: np.ndarray, targets: np.ndarray, seed: int = 0) -> dict[str, float]:
     order = np.random.default_rng(seed).permutation(len(features))
     train, test = order[: len(order) // 2], order[len(order) // 2:]
-    design = np.c_[features, np.ones(len(features))]
-    weights = np.linalg.lstsq(design[train], targets[train], rcond=None)[0]
     distances = ((features[test, None] - features[None, train]) ** 2).sum(-1)
     neighbours = np.argsort(distances, axis=1)[:, :5]
-    return {"linear": r2(design[test] @ weights, targets[test]),
+    return {"linear": r2(linear_map(features, targets, train)[test], targets[test]),
             "knn5": r2(targets[train][neighbours].mean(1), targets[test])}
 
 
 def cross_validated_linear_prediction(features: np.ndarray, targets: np.ndarray, folds: int = 5) -> np.ndarray:
     """A linear probe's out-of-fold predictions, folds interleaved in time: steadier than one random
     half on the few dozen episodes of a phase of training."""
-    design = np.c_[features, np.ones(len(features))]
     prediction = np.empty_like(targets)
     fold = np.arange(len(features)) % folds
     for k in range(folds):
-        weights = np.linalg.lstsq(design[fold != k], targets[fold != k], rcond=None)[0]
-        prediction[fold == k] = design[fold == k] @ weights
+        prediction[fold == k] = linear_map(features, targets, fold != k)[fold == k]
     return prediction
 
 
@@ -192,6 +195,18 @@ def read_rows(folder: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(handle))
 
 
+def task_table(rows: list[dict[str, str]], numbers: list[int], columns: list[str]) -> np.ndarray:
+    """The ``columns`` of ``episodes.csv`` for the episodes ``numbers``, one row each."""
+    by_episode = {int(r["episode"]): r for r in rows}
+    return np.array([[float(by_episode[n][c]) for c in columns] for n in numbers])
+
+
+def goal_columns(rows: list[dict[str, str]]) -> tuple[list[str], list[str]]:
+    """The goal's entries that vary over the lifetime, and all of them."""
+    every = [c for c in rows[0] if c.startswith("task_goal_")]
+    return [c for c in varying_task_columns(rows) if c in every], every
+
+
 def varying_task_columns(rows: list[dict[str, str]]) -> list[str]:
     columns = [c for c in rows[0] if c.startswith("task_") and c != "task_index"]
     return [c for c in columns if len({rows[i][c] for i in range(len(rows))}) > 1]
@@ -204,28 +219,32 @@ def replay_analysis(trainer: Trainer, rows: list[dict[str, str]]) -> dict[str, f
     transitions, _ = transition_rows(batch.obs, batch.action, batch.reward, batch.next_obs)
     with torch.no_grad():
         means = agent.encoder(agent.scales.transition(transitions), batch.mask).mean.numpy()
-    by_episode = {int(r["episode"]): r for r in rows}
-    stored = [by_episode[n] for n in agent.replay.episode_numbers(positions)]
+    numbers = agent.replay.episode_numbers(positions)
     columns = varying_task_columns(rows)
-    task = np.array([[float(r[c]) for c in columns] for r in stored])
+    task = task_table(rows, numbers, columns)
     result: dict[str, float | dict[str, float]] = {"episodes": len(positions),
                                                    "task_probe_r2": held_out_probes(means, task),
                                                    **prior_r2_stored_and_carried(agent, batch, means),
                                                    "decoder_reward_error": decoder_reward_errors(
                                                        agent.decoder, agent.scales, batch, transitions,
                                                        torch.as_tensor(means))}
-    goal = [c for c in columns if c.startswith("task_goal_")]
+    goal, every_goal_column = goal_columns(rows)
     if goal:
-        goals = np.array([[float(r[c]) for c in goal] for r in stored])
+        goals = task_table(rows, numbers, goal)
         readout = cross_validated_linear_prediction(means, goals)
         result["goal_readout_error"] = float(np.linalg.norm(readout - goals, axis=1).mean())
-    every_goal_column = [c for c in rows[0] if c.startswith("task_goal_")]
-    if goal and batch.next_obs.shape[-1] == len(every_goal_column):  # the observation is the goal's space
+    if goal and observation_is_goal_space(batch.next_obs.shape[-1], every_goal_column):
         result["goal_trilateration_r2"] = trilateration_r2(batch, goals, columns, goal)
-        full_goals = np.array([[float(r[c]) for c in every_goal_column] for r in stored])
+        full_goals = task_table(rows, numbers, every_goal_column)
         result["decoder_reward_error_off_path"] = decoder_off_path_error(
             agent.decoder, agent.scales, batch, transitions, torch.as_tensor(means), full_goals)
     return result
+
+
+def observation_is_goal_space(obs_dim: int, every_goal_column: list[str]) -> bool:
+    """Whether the observation is a position in the goal's space (the reaching tasks' hand or point,
+    not an oracle's observation with the goal appended), so that -||s' - g|| is the reward."""
+    return obs_dim == len(every_goal_column)
 
 
 def prior_r2_stored_and_carried(agent: LILACAgent, batch, means: np.ndarray) -> dict[str, float]:
