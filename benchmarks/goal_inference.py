@@ -263,9 +263,10 @@ def fit_variant(variant: GoalInferenceVariant, episodes: StoredEpisodes, train: 
     offset, goal_dim = variant.scored_episode_offset, episodes.goals.shape[1]
     positions = fitting_positions(train, offset)
     objectives = (["supervised"] if variant.supervised_warm_start else []) + [variant.objective]
+    standardised = episodes.standardised_goals(torch.arange(episodes.replay.num_episodes), train)
     for objective in (o for o in objectives for _ in range(steps)):
         picked = positions[torch.randint(len(positions), (variant.episodes_per_step,), generator=generator)]
-        goal = episodes.standardised_goals(picked, train)
+        goal = standardised[picked]
         if fitted.encoder is not None:
             context = episodes.replay.gather_episodes(picked.tolist(), variant.context_steps, generator)
             rows, _ = transition_rows(context.obs, context.action, context.reward, context.next_obs)
