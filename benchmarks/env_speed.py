@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import statistics
 import time
 from collections.abc import Callable
@@ -26,6 +25,7 @@ import numpy as np  # noqa: E402
 
 import lilac  # noqa: E402,F401
 from lilac.envs.reaching import ACTION_SCALE, HAND_START, WORKSPACE_HIGH, WORKSPACE_LOW  # noqa: E402
+from machine import machine_facts  # noqa: E402
 
 Stepper = Callable[[np.ndarray], None]
 
@@ -177,8 +177,7 @@ def main() -> None:
         print(json.dumps(row))
     report = {"command": "python benchmarks/env_speed.py " + " ".join(
         f"--{k} {v}" for k, v in (("steps", args.steps), ("rounds", args.rounds), ("out", args.out))),
-        "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(),
-                    "processor": platform.processor() or platform.machine()},
+        "machine": machine_facts(),
         "results": rows}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     tmp = args.out.with_name(f".{args.out.name}.tmp")

@@ -18,8 +18,6 @@ float32 SAC with these networks can reach on this machine.
 from __future__ import annotations
 
 import json
-import os
-import platform
 import statistics
 from collections.abc import Callable
 from typing import Any, NamedTuple
@@ -29,6 +27,7 @@ from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils.flop_counter import FlopCounterMode
 
 from lilac.train import atomic_write_bytes
+from machine import machine_facts
 from throughput import BATCH, LATE_GRADIENT_STEP, compared_agents, rate, timing_arguments
 
 PRODUCTS = {torch.ops.aten.mm.default, torch.ops.aten.addmm.default, torch.ops.aten.bmm.default,
@@ -120,8 +119,8 @@ def main() -> None:
     report.update(
         command=f"python benchmarks/product_floor.py --updates {args.updates} --rounds {args.rounds} "
                 f"--threads {args.threads} --out {args.out}",
-        machine={"cpu_count": os.cpu_count(), "platform": platform.platform(), "torch": torch.__version__,
-                 "torch_threads": args.threads, "float32_matmul_precision": torch.get_float32_matmul_precision()},
+        machine={**machine_facts(args.threads),
+                 "float32_matmul_precision": torch.get_float32_matmul_precision()},
         ms_rounds={name: [round(s * 1e3, 3) for s in values] for name, values in seconds.items()})
     print(json.dumps({"updates": report["updates"], "bounds": report["bounds"]}, indent=2))
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import statistics
 import tempfile
 import time
@@ -22,6 +21,7 @@ from pathlib import Path
 import torch
 
 from lilac.train import RunSpec, Trainer
+from machine import machine_facts
 
 SETTINGS = {"hidden": [64, 64], "random_steps": 400, "learning_starts": 400, "updates_per_step": 0.25,
             "replay_capacity": 50_000}
@@ -64,7 +64,7 @@ def main() -> None:
     report = {"command": f"python benchmarks/scale.py --episodes {args.episodes} --episode-steps "
                          f"{args.episode_steps} --out {args.out}",
               "settings": {**SETTINGS, "episode_steps": args.episode_steps},
-              "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(), "torch_threads": 1},
+              "machine": machine_facts(1),
               "early": early, "late": late,
               "cpu_time_ratio_late_over_early": late["cpu_seconds_per_episode"] / early["cpu_seconds_per_episode"],
               "memory_ratio_late_over_early": late["resident_mib"] / early["resident_mib"]}

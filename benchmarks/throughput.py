@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import statistics
 import time
 from pathlib import Path
@@ -28,6 +26,7 @@ import torch
 import lilac  # noqa: F401
 from lilac.presets import algorithm, resolve_config
 from lilac.train import atomic_write_bytes, matmul_precision
+from machine import machine_facts
 
 #: A gradient step past the HalfCheetahVel preset's beta switches (beta1 at 50,000, beta2 from 10,000).
 LATE_GRADIENT_STEP = 60_000
@@ -154,8 +153,7 @@ def main() -> None:
     report = {
         "command": f"python benchmarks/throughput.py --updates {args.updates} --rounds {args.rounds} "
                    f"--threads {args.threads} --out {args.out}",
-        "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(), "torch": torch.__version__,
-                    "torch_threads": args.threads},
+        "machine": machine_facts(args.threads),
         "updates_per_s": medians, "updates_per_s_rounds": rates,
         "ratios": {"ours_sac_over_sb3_sac": round(medians["ours_sac"] / medians["sb3_sac"], 2),
                    "lilac_update_cost_over_ours_sac": round(medians["ours_sac"] / medians["ours_lilac"], 2),

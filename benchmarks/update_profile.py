@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import collections
 import json
-import platform
 import time
 from pathlib import Path
 
@@ -26,6 +25,7 @@ import torch
 from torch.profiler import ProfilerActivity, profile
 
 from lilac.train import atomic_write_bytes
+from machine import machine_facts
 from throughput import LATE_GRADIENT_STEP, ours
 
 PARTS = {"TanhGaussianActor": "actor", "TwinQ": "critics", "EpisodeEncoder": "encoder", "Decoder": "decoder",
@@ -101,7 +101,7 @@ def main() -> None:
     lilac_agent, _ = ours("lilac/HalfCheetahVel-v0", "lilac", {}, 40)
     lilac_agent.gradient_steps = LATE_GRADIENT_STEP
     report = {"command": f"python benchmarks/update_profile.py --updates {args.updates} --out {args.out}",
-              "machine": {"platform": platform.platform(), "torch": torch.__version__, "torch_threads": 1},
+              "machine": machine_facts(1),
               "sac_halfcheetah": profile_updates(sac, args.updates),
               "lilac_halfcheetahvel_late": profile_updates(lilac_agent, args.updates)}
     parameters = {"sac_halfcheetah": sum(p.numel() for p in sac.model.parameters() if p.requires_grad),

@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
-import platform
 import statistics
 import time
 from pathlib import Path
@@ -32,17 +31,8 @@ from pathlib import Path
 import torch
 
 from lilac.train import atomic_write_bytes, matmul_precision
+from machine import machine_facts
 from throughput import ours
-
-
-def cpu_model() -> str:
-    try:
-        lines = Path("/proc/cpuinfo").read_text().splitlines()
-    except OSError:
-        return platform.processor()
-    flags = next((line for line in lines if line.startswith("flags")), "")
-    model = next((line.split(":", 1)[1].strip() for line in lines if line.startswith("model name")), "")
-    return f"{model} ({'with' if 'amx_bf16' in flags else 'without'} AMX-BF16)"
 
 
 def make_update(agent, loss_fn):
@@ -114,8 +104,7 @@ def main() -> None:
     medians = {name: round(statistics.median(values), 1) for name, values in rates.items()}
     report = {"command": f"python benchmarks/update_variants.py --updates {args.updates} --rounds {args.rounds} "
                          f"--variants {' '.join(args.variants)} --out {args.out}",
-              "machine": {"platform": platform.platform(), "processor": cpu_model(),
-                          "torch": torch.__version__, "torch_threads": 1},
+              "machine": machine_facts(1),
               "updates_per_cpu_s": medians, "rounds": rates, "warmup_20_updates_s": warmup_s,
               "over_eager": {name: round(medians[name] / medians["eager"], 2) for name in medians}
               if "eager" in medians else {}}
