@@ -67,6 +67,7 @@ from lilac.agents.lilac import (
     TransitionScales,
     transition_rows,
 )
+from lilac.envs.open_world import OpenWorldEnv
 from lilac.train import Trainer, atomic_write_bytes, restore_run
 
 
@@ -76,6 +77,10 @@ def load_run(folder: Path, scratch: Path) -> Trainer:
     if trainer.config["algo"] != "lilac":
         trainer.env.close()
         raise SystemExit(f"{folder} is a {trainer.config['algo']!r} run; this diagnosis reads LILAC runs")
+    if isinstance(trainer.env.unwrapped, OpenWorldEnv):
+        trainer.env.close()
+        raise SystemExit(f"{folder} is a {trainer.config['env_id']} run; this diagnosis plays fresh episodes of "
+                         "chosen tasks, and the Open World never ends one (its segments run on without a reset)")
     return trainer
 
 
@@ -191,8 +196,10 @@ def decoder_off_path_error(decoder: Decoder, scales: TransitionScales, batch, tr
 
 
 def read_rows(folder: Path) -> list[dict[str, str]]:
+    """The rows of a run's ``episodes.csv``, less a last row still being written (a run that is
+    training appends as it goes), whose missing fields would read as None."""
     with open(folder / "episodes.csv", newline="") as handle:
-        return list(csv.DictReader(handle))
+        return [row for row in csv.DictReader(handle) if None not in row.values()]
 
 
 def task_table(rows: list[dict[str, str]], numbers: list[int], columns: list[str]) -> np.ndarray:
@@ -327,7 +334,8 @@ def prior_r2_by_phase(rows: list[dict[str, str]], phases: int) -> list[dict[str,
 
 
 def diagnose(folder: Path, episodes: int, phases: int, seed: int, capacity_steps: int) -> dict:
-    torch.manual_seed(seed)
+    """The diagnosis of one run. The fresh episodes continue the run's own random state, restored from
+    its checkpoint; ``seed`` draws the encoder-capacity fits' splits and batches."""
     torch.set_num_threads(1)
     rows = read_rows(folder)
     with tempfile.TemporaryDirectory() as scratch:
@@ -349,7 +357,8 @@ def main() -> None:
     parser.add_argument("runs", nargs="+", type=Path, help="LILAC run folders")
     parser.add_argument("--episodes", type=int, default=25, help="fresh episodes per latent")
     parser.add_argument("--phases", type=int, default=8, help="chunks of training for the prior's R^2")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seed of the encoder-capacity fits (the fresh episodes continue the run's own random state)")
     parser.add_argument("--capacity-steps", type=int, default=0,
                         help="also fit fresh encoders to the true task for this many steps (0: skip)")
     parser.add_argument("--out", type=Path, help="write the diagnoses as JSON here")

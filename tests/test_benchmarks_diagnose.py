@@ -109,3 +109,19 @@ def test_off_path_error_scores_another_episodes_states_against_the_own_goal():
         errors += list(np.abs(centre + np.linalg.norm(states - goals[e], axis=1)))
     assert diagnose_lilac.decoder_off_path_error(agent.decoder, agent.scales, batch, transitions, means, goals) == \
         pytest.approx(np.mean(errors), rel=1e-5)
+
+
+def test_a_last_row_still_being_written_is_left_out(tmp_path):
+    (tmp_path / "episodes.csv").write_text("episode,return,task_index\n1,-3.0,1\n2,-2.5,2\n3,-2")
+    assert [row["episode"] for row in diagnose_lilac.read_rows(tmp_path)] == ["1", "2"]
+
+
+def test_an_open_world_run_is_refused_not_played_forever(tmp_path):
+    from lilac.train import train
+    from tests.runs import point_reach_spec, tiny_overrides
+
+    spec = point_reach_spec(tmp_path, "lilac", "run", tiny_overrides("lilac"), env_id="lilac/OpenWorld-v0",
+                            env_kwargs={}, total_steps=200)
+    train(spec)
+    with pytest.raises(SystemExit, match="never ends one"):
+        diagnose_lilac.load_run(spec.out, tmp_path / "scratch")

@@ -234,6 +234,19 @@ def test_rl_latent_is_the_posterior_sample_or_its_mean(train_latent):
     assert torch.allclose(latents[0], latents[1]) == (train_latent != "sample")
     with pytest.raises(ValueError, match="train_latent"):
         LILACConfig(train_latent="mode")
+    # The prior's mean is what J_Q and J_pi train on only when it is what the policy acted with.
+    for acting in ({"act_latent": "sample"}, {"filter_within_episode": True}):
+        with pytest.raises(ValueError, match="train_latent='prior' trains on the prior mean"):
+            LILACConfig(train_latent="prior", **acting)
+
+
+@pytest.mark.parametrize("config_cls,field", [(LILACConfig, "prior_burn_in"), (LILACConfig, "context_steps"),
+                                              (SACConfig, "batch_size")])
+def test_a_count_given_as_a_float_is_refused(config_cls, field):
+    with pytest.raises(ValueError, match=f"{field} must be a whole number, got 1.0"):
+        config_cls(**{field: 1.0})
+    with pytest.raises(ValueError, match=f"{field} must be a whole number, got True"):
+        config_cls(**{field: True})
 
 
 @pytest.mark.parametrize("rl_episodes", [0, 16])

@@ -35,7 +35,13 @@ def check_fields(config: Any, positive: tuple[str, ...] = (), non_negative: tupl
                  widths_or_empty: tuple[str, ...] = ()) -> None:
     """Refuse a field outside its range with a message naming it, its value and what is allowed:
     ``positive`` and ``non_negative`` finite numbers, ``unit`` numbers in [0, 1], ``widths`` non-empty
-    lists of positive layer widths (``widths_or_empty`` may also be [], no hidden layer)."""
+    lists of positive layer widths (``widths_or_empty`` may also be [], no hidden layer). Every field
+    declared ``int`` must hold a whole number: a float count (``prior_burn_in=1.0`` from Python or a
+    hand-edited config) would otherwise pass here and fail only at the first update that slices by it."""
+    for name, kind in field_types(type(config)).items():
+        value = getattr(config, name)
+        if kind is int and (not isinstance(value, int) or isinstance(value, bool)):
+            raise ValueError(f"{name} must be a whole number, got {value!r}")
     def number(value: Any) -> bool:
         return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 

@@ -139,6 +139,12 @@ class LILACConfig(SACConfig):
                      widths_or_empty=("encoder_pool_hidden", "decoder_hidden"))
         if self.rl_episodes and self.train_latent == "prior":
             raise ValueError("train_latent='prior' needs the windows' prior predictions, so rl_episodes must be 0")
+        # 'prior' trains on the prior's mean because that is what the policy acted with; a sampled or
+        # filtered acting latent would make J_Q and J_pi train on a latent the policy never saw.
+        if self.train_latent == "prior" and (self.act_latent != "mean" or self.filter_within_episode):
+            raise ValueError("train_latent='prior' trains on the prior mean the policy acted with, so it needs "
+                             f"act_latent='mean' (got {self.act_latent!r}) and filter_within_episode=False "
+                             f"(got {self.filter_within_episode!r})")
         WeightSchedule(self.beta1), WeightSchedule(self.beta2)
 
 
