@@ -74,13 +74,15 @@ from lilac.train import Trainer, atomic_write_bytes, restore_run
 def load_run(folder: Path, scratch: Path) -> Trainer:
     """The run's trainer restored from its checkpoint, its folder only read."""
     trainer = restore_run(folder, scratch)
+    refusal = None
     if trainer.config["algo"] != "lilac":
+        refusal = f"{folder} is a {trainer.config['algo']!r} run; this diagnosis reads LILAC runs"
+    elif isinstance(trainer.env.unwrapped, OpenWorldEnv):
+        refusal = (f"{folder} is a {trainer.config['env_id']} run; this diagnosis plays fresh episodes of "
+                   "chosen tasks, and the Open World never ends one (its segments run on without a reset)")
+    if refusal:
         trainer.env.close()
-        raise SystemExit(f"{folder} is a {trainer.config['algo']!r} run; this diagnosis reads LILAC runs")
-    if isinstance(trainer.env.unwrapped, OpenWorldEnv):
-        trainer.env.close()
-        raise SystemExit(f"{folder} is a {trainer.config['env_id']} run; this diagnosis plays fresh episodes of "
-                         "chosen tasks, and the Open World never ends one (its segments run on without a reset)")
+        raise SystemExit(refusal)
     return trainer
 
 

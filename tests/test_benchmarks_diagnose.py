@@ -10,6 +10,8 @@ import torch
 
 from lilac.agents.lilac import LILACAgent, LILACConfig, transition_rows
 from lilac.agents.replay import EpisodeBatch
+from lilac.train import train
+from tests.runs import point_reach_spec, tiny_overrides
 
 sys.path.append(str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
@@ -117,9 +119,6 @@ def test_a_last_row_still_being_written_is_left_out(tmp_path):
 
 
 def test_an_open_world_run_is_refused_not_played_forever(tmp_path):
-    from lilac.train import train
-    from tests.runs import point_reach_spec, tiny_overrides
-
     spec = point_reach_spec(tmp_path, "lilac", "run", tiny_overrides("lilac"), env_id="lilac/OpenWorld-v0",
                             env_kwargs={}, total_steps=200)
     train(spec)
