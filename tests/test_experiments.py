@@ -71,6 +71,11 @@ def test_cells_folders_and_commands():
     ({"environments": {"r": {"id": "Pendulum-v1", "steps": {"quick": 1, "paper": 2}}},
       "methods": {"o": {"algo": "oracle"}}}, "the oracle needs an environment that takes oracle=True"),
     ({"methods": {"x": {"algo": ["sac"]}}}, "unknown algorithm ['sac']"),
+    ({"environments": {"r": {"id": "lilac/PointReach-v0", "steps": {"quick": 1, "paper": 2},
+                             "overrides": {"encoder_pool": "attention"}}}},
+     "methods.sac.overrides (with environments.r.overrides) on r: unknown hyperparameter(s) ['encoder_pool']"),
+    ({"environments": {"r": {"id": "lilac/PointReach-v0", "steps": {"quick": 1, "paper": 2}, "overrides": 3}}},
+     "environments.r.overrides must be a table"),
     ({"seeds": [[0]]}, "seeds must be"),
     ({"default_scale": ["quick"]}, "default_scale ['quick']"),
 ])
@@ -79,6 +84,14 @@ def test_mistakes_are_refused_naming_the_key(change, message):
         parse_experiment(grid(**change))
     assert message in str(error.value)
     assert "\n" not in str(error.value)
+
+
+def test_environment_overrides_apply_to_every_method_under_its_own():
+    cells = parse_experiment(grid(environments={"reach": {
+        "id": "lilac/PointReach-v0", "steps": {"quick": 300, "paper": 1000},
+        "overrides": {"hidden": [8, 8], "batch_size": 32}}})).cells()
+    assert {c.method: dict(c.overrides) for c in cells} == {"sac": {"hidden": [16, 16], "batch_size": 32},
+                                                            "ppo": {"hidden": [8, 8], "batch_size": 32}}
 
 
 def test_unknown_scale_and_unreadable_files(tmp_path):
@@ -105,7 +118,8 @@ def test_a_users_environment_enters_a_grid_by_its_imports():
 
 def test_the_candidates_grid_parses_with_its_schedules():
     cells = load_experiment(ROOT / "experiments/lilac-candidates.toml").cells("screen")
-    assert len(cells) == 5 * 4 * 3
+    assert len(cells) == 6 * 5 * 3
     walk = next(c for c in cells if c.environment == "PointReach-25-walk")
     assert walk.env_kwargs["schedule"]["step_std"]["goal"] == [0.02, 0.02, 0.0]
-    assert {c.overrides.get("predict_weight") for c in cells if c.method == "lilac-pred"} == {1.0}
+    assert {c.overrides["beta2"] for c in cells if c.method == "lilac-r2"} == {"constant:1"}
+    assert {c.total_steps for c in cells if c.environment == "SawyerReaching"} == {30_000}

@@ -9,7 +9,8 @@ A file (see ``experiments/figure4.toml``) has these keys; anything else is refus
   arguments, as ``--env-kwargs`` takes them), ``steps`` (environment steps per run, one entry per scale,
   e.g. ``{quick = 30000, paper = 1000000}``), and optionally ``imports`` (modules that register the id,
   as ``--import``) and ``segment_steps`` (episodes cut from a never-ending environment, as
-  ``--segment-steps``). ``NAME`` is the folder the cells go in.
+  ``--segment-steps``) and ``overrides`` (hyperparameters every method takes on this environment, under the
+  method's own: network sizes for a cheap task). ``NAME`` is the folder the cells go in.
 - ``[methods.NAME]``: ``algo`` (one of ``lilac train --algo``), ``overrides`` (hyperparameters over the
   algorithm's defaults and the environment's Appendix B preset), and optionally ``steps`` (per scale,
   replacing every environment's budget: PPO's on-policy budget) and ``environments`` (the environment names
@@ -33,7 +34,7 @@ import gymnasium as gym
 from lilac.presets import ALGORITHMS, resolve_config
 
 TOP_KEYS = {"description", "seeds", "default_scale", "environments", "methods"}
-ENVIRONMENT_KEYS = {"id", "kwargs", "steps", "imports", "segment_steps"}
+ENVIRONMENT_KEYS = {"id", "kwargs", "steps", "imports", "segment_steps", "overrides"}
 METHOD_KEYS = {"algo", "overrides", "steps", "environments"}
 #: Folder names of environments and methods: a path component that every shell and filesystem takes.
 NAME_CHARACTERS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_.")
@@ -106,9 +107,14 @@ class Experiment:
                     continue
                 steps = method.get("steps", env["steps"])[scale]
                 cells += [Cell(env_name, method_name, seed, env["id"], env.get("kwargs", {}), method["algo"],
-                               method.get("overrides", {}), steps, tuple(env.get("imports", [])),
+                               cell_overrides(env, method), steps, tuple(env.get("imports", [])),
                                env.get("segment_steps")) for seed in self.seeds]
         return cells
+
+
+def cell_overrides(env: Mapping[str, Any], method: Mapping[str, Any]) -> dict[str, Any]:
+    """The environment's overrides under the method's: a method's own setting wins."""
+    return {**env.get("overrides", {}), **method.get("overrides", {})}
 
 
 def _refuse_unknown(table: Mapping[str, Any], allowed: set[str], where: str) -> None:
@@ -158,6 +164,7 @@ def _check_environment(name: str, env: Mapping[str, Any]) -> None:
         lilac_ids = sorted(k for k in gym.registry if k.startswith("lilac/"))
         raise ExperimentError(f"unknown environment {env['id']!r} in {where}.id; lilac environments: {lilac_ids}")
     kwargs = dict(_table(env.get("kwargs", {}), f"{where}.kwargs"))
+    _table(env.get("overrides", {}), f"{where}.overrides")
     segment = env.get("segment_steps")
     if segment is not None and (isinstance(segment, bool) or not isinstance(segment, int) or segment <= 0):
         raise ExperimentError(f"{where}.segment_steps must be a positive whole number, got {segment!r}")
@@ -179,7 +186,7 @@ def _check_method(name: str, method: Mapping[str, Any], environments: Mapping[st
     algo = method.get("algo")
     if not isinstance(algo, str) or algo not in ALGORITHMS:
         raise ExperimentError(f"unknown algorithm {algo!r} in {where}.algo; available: {sorted(ALGORITHMS)}")
-    overrides = _table(method.get("overrides", {}), f"{where}.overrides")
+    _table(method.get("overrides", {}), f"{where}.overrides")
     runs_on = method.get("environments", list(env_ids))
     if not isinstance(runs_on, list) or not all(isinstance(e, str) for e in runs_on):
         raise ExperimentError(f"{where}.environments must be a list of environment names, got {runs_on!r}")
@@ -188,9 +195,10 @@ def _check_method(name: str, method: Mapping[str, Any], environments: Mapping[st
             raise ExperimentError(f"{where}.environments names {env_name!r}, which is not one of the file's "
                                   f"environments {sorted(env_ids)}")
         try:
-            resolve_config(env_ids[env_name], algo, overrides)
+            resolve_config(env_ids[env_name], algo, cell_overrides(environments[env_name], method))
         except (ValueError, TypeError) as error:
-            raise ExperimentError(f"{where}.overrides on {env_name}: {error}") from None
+            raise ExperimentError(f"{where}.overrides (with environments.{env_name}.overrides) on {env_name}: "
+                                  f"{error}") from None
         if ALGORITHMS[algo].oracle:
             environment = environments[env_name]
             try:
