@@ -87,7 +87,8 @@ def load_run(folder: Path, scratch: Path) -> Trainer:
     return trainer
 
 
-def play(trainer: Trainer, z: torch.Tensor, task_index: int, filter_from: DiagGaussian | None = None) -> float:
+def play(trainer: Trainer, z: torch.Tensor, task_index: int,
+         filter_from: DiagGaussian | None = None) -> float:
     """One episode of task ``task_index`` acting deterministically with latent ``z``; it stays in the
     agent's recorder for encoding. With ``filter_from`` (the prior of the episode) the latent is
     updated during the episode as ``--filter-within-episode`` does, whatever the run's setting."""
@@ -148,7 +149,8 @@ def held_out_probes(features: np.ndarray, targets: np.ndarray, seed: int = 0) ->
             "knn5": r2(targets[train][neighbours].mean(1), targets[test])}
 
 
-def cross_validated_linear_prediction(features: np.ndarray, targets: np.ndarray, folds: int = 5) -> np.ndarray:
+def cross_validated_linear_prediction(features: np.ndarray, targets: np.ndarray,
+                                      folds: int = 5) -> np.ndarray:
     """A linear probe's out-of-fold predictions, folds interleaved in time: steadier than one random
     half on the few dozen episodes of a phase of training."""
     prediction = np.empty_like(targets)
@@ -162,7 +164,8 @@ def cross_validated_linear_r2(features: np.ndarray, targets: np.ndarray, folds: 
     return r2(cross_validated_linear_prediction(features, targets, folds), targets)
 
 
-def decoded_reward(decoder: Decoder, scales: TransitionScales, inputs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+def decoded_reward(decoder: Decoder, scales: TransitionScales, inputs: torch.Tensor,
+                   z: torch.Tensor) -> torch.Tensor:
     """The decoder's predicted reward, in reward units, for (episodes, steps, .) standardised decoder
     inputs and one latent per episode."""
     with torch.no_grad():
@@ -273,7 +276,8 @@ def trilateration_r2(batch, goals: np.ndarray, columns: list[str], goal_columns:
     solved = []
     for e in range(batch.obs.shape[0]):
         valid = batch.mask[e].bool()
-        s, r = batch.next_obs[e][valid].numpy().astype(np.float64), batch.reward[e][valid].numpy().astype(np.float64)
+        s, r = (batch.next_obs[e][valid].numpy().astype(np.float64),
+                batch.reward[e][valid].numpy().astype(np.float64))
         design = np.c_[-2.0 * s, np.ones(len(s))]
         solution = np.linalg.lstsq(design, r ** 2 - (s ** 2).sum(1), rcond=None)[0]
         solved.append(solution[full_goal])
@@ -297,7 +301,8 @@ def encoder_capacity(trainer: Trainer, rows: list[dict[str, str]], steps: int, s
     results = {}
     for name, pool_hidden in (("linear_head", []), ("mlp_head", [hidden[-1]])):
         torch.manual_seed(seed)
-        encoder = EpisodeEncoder(inputs.shape[-1], hidden, task.shape[1], pool_hidden, agent.config.encoder_pool)
+        encoder = EpisodeEncoder(inputs.shape[-1], hidden, task.shape[1], pool_hidden,
+                                 agent.config.encoder_pool)
         optimizer = torch.optim.Adam(encoder.parameters(), lr=1e-3)
         generator = torch.Generator().manual_seed(seed)
         for _ in range(steps):
@@ -332,7 +337,8 @@ def prior_r2_by_phase(rows: list[dict[str, str]], phases: int) -> list[dict[str,
                        "prior_r2": r2(prior[part], posterior[part]),
                        "posterior_task_probe_r2": cross_validated_linear_r2(posterior[part], moving)
                        if moving.size else None,
-                       "prior_task_probe_r2": cross_validated_linear_r2(prior[part], moving) if moving.size else None})
+                       "prior_task_probe_r2": cross_validated_linear_r2(prior[part], moving)
+                       if moving.size else None})
     return result
 
 
@@ -344,7 +350,8 @@ def diagnose(folder: Path, episodes: int, phases: int, seed: int, capacity_steps
     with tempfile.TemporaryDirectory() as scratch:
         trainer = load_run(folder, Path(scratch))
         try:
-            result = {"run": str(folder), "env_id": trainer.config["env_id"], "episodes_lived": trainer.episode,
+            result = {"run": str(folder), "env_id": trainer.config["env_id"],
+                      "episodes_lived": trainer.episode,
                       "env_steps": trainer.env_steps, **replay_analysis(trainer, rows),
                       "returns": returns_by_latent(trainer, episodes),
                       "prior_r2_by_phase": prior_r2_by_phase(rows, phases)}
@@ -361,23 +368,28 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=25, help="fresh episodes per latent")
     parser.add_argument("--phases", type=int, default=8, help="chunks of training for the prior's R^2")
     parser.add_argument("--seed", type=int, default=0,
-                        help="seed of the encoder-capacity fits (the fresh episodes continue the run's own random state)")
+                        help="seed of the encoder-capacity fits "
+                             "(the fresh episodes continue the run's own random state)")
     parser.add_argument("--capacity-steps", type=int, default=0,
                         help="also fit fresh encoders to the true task for this many steps (0: skip)")
     parser.add_argument("--out", type=Path, help="write the diagnoses as JSON here")
     args = parser.parse_args()
-    results = [diagnose(folder, args.episodes, args.phases, args.seed, args.capacity_steps) for folder in args.runs]
+    results = [diagnose(folder, args.episodes, args.phases, args.seed, args.capacity_steps)
+               for folder in args.runs]
     for result in results:
         probe = result["task_probe_r2"]
+        posterior_probes = [p["posterior_task_probe_r2"] and round(p["posterior_task_probe_r2"], 2)
+                            for p in result["prior_r2_by_phase"]]
         print(f"{result['run']}: returns {result['returns']}; task probe linear {probe['linear']:.2f} "
-              f"knn {probe['knn5']:.2f}; prior R2 stored state {result['prior_r2_stored_state']:.2f}, carried "
-              f"{result['prior_r2_carried_state']:.2f}; trilateration {result.get('goal_trilateration_r2', float('nan')):.2f}; "
+              f"knn {probe['knn5']:.2f}; prior R2 stored state {result['prior_r2_stored_state']:.2f}, "
+              f"carried {result['prior_r2_carried_state']:.2f}; "
+              f"trilateration {result.get('goal_trilateration_r2', float('nan')):.2f}; "
               f"decoder reward error {result['decoder_reward_error']}, off path "
               f"{result.get('decoder_reward_error_off_path', float('nan')):.4f}; "
               f"goal readout error {result.get('goal_readout_error', float('nan')):.4f}; "
               f"prior R2 by phase {[round(p['prior_r2'], 2) for p in result['prior_r2_by_phase']]}; "
               f"posterior task probe by phase "
-              f"{[p['posterior_task_probe_r2'] and round(p['posterior_task_probe_r2'], 2) for p in result['prior_r2_by_phase']]}"
+              f"{posterior_probes}"
               + (f"; encoder capacity {result['encoder_capacity']}" if "encoder_capacity" in result else ""))
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -48,7 +48,8 @@ def raw_point() -> tuple[Callable[[], None], Stepper, int]:
     state = {"p": HAND_START.copy(), "t": 0}
 
     def step(action: np.ndarray) -> None:
-        state["p"] = np.clip(state["p"] + ACTION_SCALE * np.clip(action, -1, 1), WORKSPACE_LOW, WORKSPACE_HIGH)
+        state["p"] = np.clip(state["p"] + ACTION_SCALE * np.clip(action, -1, 1),
+                             WORKSPACE_LOW, WORKSPACE_HIGH)
         state["t"] += 1
         if state["t"] == 150:
             state["p"], state["t"] = HAND_START.copy(), 0
@@ -158,13 +159,16 @@ def measure(env_id: str, steps: int, rounds: int) -> dict:
     for key, values in results.items():
         row[f"{key}_steps_per_s"] = round(statistics.median(values), 1) if values else None
     if row["raw_cpu_steps_per_s"]:
-        row["overhead_cpu_pct"] = round(100 * (row["raw_cpu_steps_per_s"] / row["ours_cpu_steps_per_s"] - 1), 1)
-        row["overhead_wall_pct"] = round(100 * (row["raw_wall_steps_per_s"] / row["ours_wall_steps_per_s"] - 1), 1)
+        row["overhead_cpu_pct"] = round(
+            100 * (row["raw_cpu_steps_per_s"] / row["ours_cpu_steps_per_s"] - 1), 1)
+        row["overhead_wall_pct"] = round(
+            100 * (row["raw_wall_steps_per_s"] / row["ours_wall_steps_per_s"] - 1), 1)
     return row
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=3000, help="steps per round (Minitaur uses a tenth)")
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--out", type=Path, default=Path("results/env_speed.json"))

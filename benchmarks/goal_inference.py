@@ -86,35 +86,45 @@ class GoalInferenceVariant:
     name: str = "appendix-b"
     encoder_hidden: list = field(default_factory=lambda: [64, 64])   # per-transition widths
     decoder_hidden: list = field(default_factory=lambda: [64, 64])   # decoder widths
-    latent_dim: int = 8                                               # size of z (the goal's for the other objectives)
+    latent_dim: int = 8                                               # size of z (the goal's
+                                                                      # for the other objectives)
     pool: str = ""                                                    # "mean" or "attention" ("": the run's)
-    pool_hidden: list = field(default_factory=list)                   # hidden widths of the head after the pool
-    context_steps: int = 32                                           # transitions the encoder reads per episode
-    kl_weight: float = 1.0                                            # weight of KL(q || N(0, I)) per transition
+    pool_hidden: list = field(default_factory=list)                   # hidden widths of the
+                                                                      # head after the pool
+    context_steps: int = 32                                           # transitions the encoder
+                                                                      # reads per episode
+    kl_weight: float = 1.0                                            # weight of KL(q || N(0, I))
+                                                                      # per transition
     lr: float = 3e-4                                                  # Adam learning rate of the encoder
     decoder_lr: float = 3e-4                                          # Adam learning rate of the decoder
     episodes_per_step: int = 32                                       # episodes in each gradient step
     objective: str = "elbo"                                           # "elbo", "supervised" or "true_goal"
-    sample_latent: bool = True                                        # the decoder reads a sample of q, not its mean
+    sample_latent: bool = True                                        # the decoder reads a
+                                                                      # sample of q, not its mean
     decode_state: bool = True                                         # J_dec scores s' - s as well as r
-    supervised_warm_start: bool = False                               # regress z's first entries on the goal first
-    scored_episode_offset: int = 0                                    # J_dec scores the episode this many later
+    supervised_warm_start: bool = False                               # regress z's first
+                                                                      # entries on the goal first
+    scored_episode_offset: int = 0                                    # J_dec scores the
+                                                                      # episode this many later
 
     def __post_init__(self):
         try:
-            check_fields(self, positive=("latent_dim", "context_steps", "lr", "decoder_lr", "episodes_per_step"),
+            check_fields(self,
+                         positive=("latent_dim", "context_steps", "lr", "decoder_lr", "episodes_per_step"),
                          non_negative=("kl_weight", "scored_episode_offset"),
                          widths=("encoder_hidden", "decoder_hidden"), widths_or_empty=("pool_hidden",))
         except ValueError as error:
             raise SystemExit(f"variant {self.name!r}: {error}") from None
         for name in ("latent_dim", "context_steps", "episodes_per_step", "scored_episode_offset"):
             if not isinstance(getattr(self, name), int) or isinstance(getattr(self, name), bool):
-                raise SystemExit(f"variant {self.name!r}: {name} must be a whole number, got {getattr(self, name)!r}")
+                raise SystemExit(f"variant {self.name!r}: {name} must be a whole number, "
+                                 f"got {getattr(self, name)!r}")
         if self.objective not in OBJECTIVES:
-            raise SystemExit(f"variant {self.name!r}: objective must be one of {OBJECTIVES}, got {self.objective!r}")
+            raise SystemExit(f"variant {self.name!r}: objective must be one of {OBJECTIVES}, "
+                             f"got {self.objective!r}")
         if self.pool not in ("", *ENCODER_POOL_CHOICES):
-            raise SystemExit(f"variant {self.name!r}: pool must be one of {ENCODER_POOL_CHOICES} or '' (the run's), "
-                             f"got {self.pool!r}")
+            raise SystemExit(f"variant {self.name!r}: pool must be one of {ENCODER_POOL_CHOICES} "
+                             f"or '' (the run's), got {self.pool!r}")
         if self.supervised_warm_start and self.objective != "elbo":
             raise SystemExit(f"variant {self.name!r}: supervised_warm_start applies to the 'elbo' objective, "
                              f"not {self.objective!r}")
@@ -128,7 +138,8 @@ class GoalInferenceVariant:
         known = {f.name for f in fields(cls)}
         if not isinstance(values, dict) or set(values) - known:
             unknown = sorted(set(values) - known) if isinstance(values, dict) else values
-            raise SystemExit(f"--variant takes a JSON object with fields from {sorted(known)}, got {unknown!r}")
+            raise SystemExit(f"--variant takes a JSON object with fields from {sorted(known)}, "
+                             f"got {unknown!r}")
         return cls(**values)
 
 
@@ -155,8 +166,9 @@ def stored_episodes(trainer, rows: list[dict[str, str]]) -> StoredEpisodes:
     if not varying:
         raise SystemExit("this run's task has no goal that varies: goal_inference reads reaching tasks")
     if not observation_is_goal_space(agent.scales.obs_dim, every):
-        raise SystemExit(f"this run's observation ({agent.scales.obs_dim} entries) is not a position in the goal's "
-                         f"space ({len(every)} entries), so its reward is not -||s' - g||: an oracle's run?")
+        raise SystemExit(f"this run's observation ({agent.scales.obs_dim} entries) is not a position "
+                         f"in the goal's space ({len(every)} entries), so its reward is not -||s' - g||: "
+                         f"an oracle's run?")
     numbers = agent.replay.episode_numbers(list(range(agent.replay.num_episodes)))
     return StoredEpisodes(agent.replay, torch.tensor(task_table(rows, numbers, varying), dtype=torch.float32),
                           task_table(rows, numbers, every), agent.scales, agent.config.encoder_pool)
@@ -221,7 +233,8 @@ def variant_networks(variant: GoalInferenceVariant, episodes: StoredEpisodes) ->
     latent_dim = variant.latent_dim if variant.objective == "elbo" else episodes.goals.shape[1]
     if variant.supervised_warm_start and latent_dim < episodes.goals.shape[1]:
         raise SystemExit(f"variant {variant.name!r}: a supervised warm start regresses the goal's "
-                         f"{episodes.goals.shape[1]} entries on z's first ones; latent_dim {latent_dim} is too small")
+                         f"{episodes.goals.shape[1]} entries on z's first ones; "
+                         f"latent_dim {latent_dim} is too small")
     encoder = decoder = None
     if variant.objective != "true_goal":
         encoder = EpisodeEncoder(2 * obs_dim + action_dim + 1, variant.encoder_hidden, latent_dim,
@@ -240,8 +253,8 @@ def fitting_positions(train: np.ndarray, offset: int) -> torch.Tensor:
     return torch.as_tensor(positions)
 
 
-def decoder_loss(variant: GoalInferenceVariant, decoder: Decoder, scales: TransitionScales, scored: EpisodeBatch,
-                 z: torch.Tensor) -> torch.Tensor:
+def decoder_loss(variant: GoalInferenceVariant, decoder: Decoder, scales: TransitionScales,
+                 scored: EpisodeBatch, z: torch.Tensor) -> torch.Tensor:
     """J_dec per valid transition of ``scored``, each episode with its latent; s' - s's terms only
     with ``decode_state``."""
     rows, targets = transition_rows(scored.obs, scored.action, scored.reward, scored.next_obs)
@@ -258,7 +271,8 @@ def fit_variant(variant: GoalInferenceVariant, episodes: StoredEpisodes, train: 
     generator = torch.Generator().manual_seed(seed)
     fitted = variant_networks(variant, episodes)
     groups = [{"params": list(net.parameters()), "lr": lr}
-              for net, lr in ((fitted.encoder, variant.lr), (fitted.decoder, variant.decoder_lr)) if net is not None]
+              for net, lr in ((fitted.encoder, variant.lr), (fitted.decoder, variant.decoder_lr))
+              if net is not None]
     optimizer = torch.optim.Adam(groups)
     offset, goal_dim = variant.scored_episode_offset, episodes.goals.shape[1]
     positions = fitting_positions(train, offset)
@@ -274,7 +288,8 @@ def fit_variant(variant: GoalInferenceVariant, episodes: StoredEpisodes, train: 
         if objective == "supervised":
             loss = (posterior.mean[:, :goal_dim] - goal).pow(2).mean()
         else:
-            scored = episodes.replay.gather_episodes((picked + offset).tolist(), variant.context_steps, generator)
+            scored = episodes.replay.gather_episodes((picked + offset).tolist(), variant.context_steps,
+                                                     generator)
             if fitted.encoder is None:
                 z = goal
             else:
@@ -282,7 +297,8 @@ def fit_variant(variant: GoalInferenceVariant, episodes: StoredEpisodes, train: 
             loss = decoder_loss(variant, fitted.decoder, episodes.scales, scored, z)
             if fitted.encoder is not None:
                 standard = DiagGaussian(torch.zeros_like(z), torch.zeros_like(z))
-                loss = loss + variant.kl_weight * (kl_divergence(posterior, standard) / context.lengths).mean()
+                loss = loss + variant.kl_weight * (kl_divergence(posterior, standard)
+                                                   / context.lengths).mean()
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
@@ -311,16 +327,20 @@ def evaluate_run(folder: Path, variants: list[GoalInferenceVariant], steps: int,
     episodes = stored_episodes(trainer, rows)
     train, test = split(episodes.replay.num_episodes, seed)
     goals = episodes.goals.numpy()
-    run_networks = FittedVariant(trainer.agent.encoder, trainer.agent.decoder, trainer.agent.config.latent_dim)
-    result = {"run": str(folder), "episodes": episodes.replay.num_episodes, "held_out": len(test), "steps": steps,
-              "goal_error_of_the_mean_goal": float(np.linalg.norm(goals[test] - goals[train].mean(0), axis=1).mean()),
+    run_networks = FittedVariant(trainer.agent.encoder, trainer.agent.decoder,
+                                 trainer.agent.config.latent_dim)
+    result = {"run": str(folder), "episodes": episodes.replay.num_episodes, "held_out": len(test),
+              "steps": steps,
+              "goal_error_of_the_mean_goal": float(np.linalg.norm(goals[test] - goals[train].mean(0),
+                                                                  axis=1).mean()),
               "run_encoder": measured_errors(run_networks, episodes, train, test), "variants": []}
     for variant in variants:
         started = time.process_time()
         fitted = fit_variant(variant, episodes, train, steps, seed)
         errors = measured_errors(fitted, episodes, train, test)
         # What the variant ran with: the goal's size for the other objectives, the run's pool for "".
-        effective = {"latent_dim": fitted.latent_dim, "pool": "" if fitted.encoder is None else variant.pool or episodes.pool}
+        effective = {"latent_dim": fitted.latent_dim,
+                     "pool": "" if fitted.encoder is None else variant.pool or episodes.pool}
         result["variants"].append({**asdict(variant), **effective, **errors,
                                    "cpu_s": round(time.process_time() - started, 1)})
         print(f"{folder} {variant.name}: " + ", ".join(f"{k} {v:.4f}" for k, v in errors.items())

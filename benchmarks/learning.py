@@ -40,7 +40,8 @@ LILAC_ONLY = set(LILACConfig.__dataclass_fields__) - set(SACConfig.__dataclass_f
 
 def run_command(args: argparse.Namespace, algo: str, seed: int, folder: Path) -> list[str]:
     command = [sys.executable, "-m", "lilac.cli", "train", args.env, "--algo", algo, "--seed", str(seed),
-               "--total-steps", str(args.total_steps), "--out", str(folder), "--threads", "1", "--no-progress"]
+               "--total-steps", str(args.total_steps), "--out", str(folder), "--threads", "1",
+               "--no-progress"]
     if args.env_kwargs:
         command += ["--env-kwargs", args.env_kwargs]
     for assignment in args.set:
@@ -89,7 +90,8 @@ def run_folders(args: argparse.Namespace) -> dict[tuple[str, int], Path]:
 
 def pending_runs(args: argparse.Namespace) -> list[tuple[list[str], Path]]:
     """The (command, folder) of every run of ``args`` that has not reached ``args.total_steps``."""
-    return [(run_command(args, algo, seed, folder), folder) for (algo, seed), folder in run_folders(args).items()
+    return [(run_command(args, algo, seed, folder), folder)
+            for (algo, seed), folder in run_folders(args).items()
             if steps_logged(folder) < args.total_steps]
 
 
@@ -117,7 +119,8 @@ def summarise(args: argparse.Namespace, folders: dict[tuple[str, int], Path]) ->
                           "std": statistics.pstdev(values) if len(values) > 1 else 0.0}
     summary = {"env": args.env, "env_kwargs": args.env_kwargs, "total_steps": args.total_steps,
                "seeds": args.seeds, "settings": args.set, "final_fraction": FINAL_FRACTION,
-               "command": shlex.join(["python", "benchmarks/learning.py", *sys.argv[1:]]), "algorithms": per_algo}
+               "command": shlex.join(["python", "benchmarks/learning.py", *sys.argv[1:]]),
+               "algorithms": per_algo}
     if {"lilac", "sac", "oracle"} <= set(per_algo):
         lilac, sac, oracle = (per_algo[a]["mean"] for a in ("lilac", "sac", "oracle"))
         summary["normalised_score"] = (lilac - sac) / (oracle - sac) if oracle != sac else None
@@ -135,27 +138,32 @@ def write_outputs(args: argparse.Namespace, folders: dict[tuple[str, int], Path]
             shutil.copy2(folder / name, target / name)
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
     lines = [f"# {args.env}: mean return over the last {int(FINAL_FRACTION * 100)}% of episodes", "",
-             f"`{summary['command']}`", "", "| algorithm | mean | std across seeds | per seed |", "|---|---|---|---|"]
+             f"`{summary['command']}`", "", "| algorithm | mean | std across seeds | per seed |",
+             "|---|---|---|---|"]
     for algo, row in summary["algorithms"].items():
         lines.append(f"| {algo} | {row['mean']:.3f} | {row['std']:.3f} | "
                      f"{', '.join(f'{v:.3f}' for v in row['per_seed'])} |")
     if summary.get("normalised_score") is not None:
-        lines += ["", f"Normalised score (LILAC − SAC) / (oracle − SAC): **{summary['normalised_score']:.2f}**"]
+        lines += ["", f"Normalised score (LILAC − SAC) / (oracle − SAC): "
+                      f"**{summary['normalised_score']:.2f}**"]
     (args.out / "summary.md").write_text("\n".join(lines) + "\n")
     plot_runs([args.out / "runs"], args.out / "learning_curves.png", smooth=args.smooth, title=args.title)
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", required=True)
     parser.add_argument("--algos", nargs="+", default=["lilac", "sac", "oracle"])
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--total-steps", type=int, required=True)
     parser.add_argument("--env-kwargs", default="")
     parser.add_argument("--set", nargs="*", default=[],
-                        help="hyperparameters as name=value, or algo[,algo...]:name=value for those algorithms only")
+                        help="hyperparameters as name=value, "
+                             "or algo[,algo...]:name=value for those algorithms only")
     parser.add_argument("--jobs", type=int, default=2, help="runs at a time (one core each)")
-    parser.add_argument("--runs-dir", type=Path, default=None, help="where the full runs go (default runs/bench/<out>)")
+    parser.add_argument("--runs-dir", type=Path, default=None,
+                        help="where the full runs go (default runs/bench/<out>)")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--smooth", type=int, default=10)
     parser.add_argument("--title", default=None)

@@ -42,7 +42,8 @@ class TensorLayout(NamedTuple):
     def random(self, generator: torch.Generator) -> torch.Tensor:
         """A tensor of this layout (a transposed view stays transposed) with normal entries."""
         size = 1 + sum((n - 1) * s for n, s in zip(self.shape, self.stride)) if all(self.shape) else 0
-        return torch.as_strided(torch.randn(size, generator=generator, dtype=self.dtype), self.shape, self.stride)
+        return torch.as_strided(torch.randn(size, generator=generator, dtype=self.dtype),
+                                self.shape, self.stride)
 
 
 class RecordProducts(TorchDispatchMode):
@@ -55,7 +56,8 @@ class RecordProducts(TorchDispatchMode):
     def __torch_dispatch__(self, func, types, args=(), kwargs=None):
         kwargs = kwargs or {}
         if func in PRODUCTS:
-            layout = tuple(TensorLayout(tuple(a.shape), a.stride(), a.dtype) if isinstance(a, torch.Tensor) else a
+            layout = tuple(TensorLayout(tuple(a.shape), a.stride(), a.dtype)
+                           if isinstance(a, torch.Tensor) else a
                            for a in args)
             self.calls.append((func, layout, dict(kwargs)))
         return func(*args, **kwargs)
@@ -99,7 +101,8 @@ def main() -> None:
 
         runs[name] = lambda count, update=update: [update() for _ in range(count)]
         runs[f"{name}_products"] = products
-        report["updates"][name] = {"products_per_update": len(calls), "mflop_per_update": round(flops / 1e6, 1)}
+        report["updates"][name] = {"products_per_update": len(calls),
+                                   "mflop_per_update": round(flops / 1e6, 1)}
     for fn in runs.values():
         fn(5)
     seconds: dict[str, list[float]] = {name: [] for name in runs}
@@ -115,7 +118,8 @@ def main() -> None:
         "ours_sac_over_sb3_sac_now": round(ms["sb3_sac"] / ms["ours_sac"], 2),
         "any_sac_over_sb3_sac_at_most": round(ms["sb3_sac"] / ms["ours_sac_products"], 2),
         "lilac_over_ours_sac_now": round(ms["ours_lilac_late"] / ms["ours_sac"], 2),
-        "lilac_products_over_ours_sac_products": round(ms["ours_lilac_late_products"] / ms["ours_sac_products"], 2)}
+        "lilac_products_over_ours_sac_products": round(ms["ours_lilac_late_products"]
+                                                       / ms["ours_sac_products"], 2)}
     report.update(
         command=f"python benchmarks/product_floor.py --updates {args.updates} --rounds {args.rounds} "
                 f"--threads {args.threads} --out {args.out}",

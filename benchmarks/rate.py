@@ -60,13 +60,15 @@ def plot_by_rate(summaries: dict[float, dict], output: Path, title: str) -> None
 def write_summary(args: argparse.Namespace, summaries: dict[float, dict], command: str) -> dict:
     report = {"env": args.env, "total_steps": args.total_steps, "seeds": args.seeds, "settings": args.set,
               "final_fraction": FINAL_FRACTION, "command": command,
-              "by_rate": {f"{rate:g}": {"algorithms": s["algorithms"], "normalised_score": s.get("normalised_score")}
+              "by_rate": {f"{rate:g}": {"algorithms": s["algorithms"],
+                                        "normalised_score": s.get("normalised_score")}
                           for rate, s in sorted(summaries.items())}}
     lines = [f"# {args.env}: mean return over the last {int(FINAL_FRACTION * 100)}% of episodes, by rate", "",
              f"`{report['command']}`", "", "| rate | " + " | ".join(args.algos) + " | score |",
              "|---|" + "---|" * (len(args.algos) + 1)]
     for rate, entry in report["by_rate"].items():
-        cells = [f"{entry['algorithms'][a]['mean']:.3f} ± {entry['algorithms'][a]['std']:.3f}" for a in args.algos]
+        cells = [f"{entry['algorithms'][a]['mean']:.3f} ± {entry['algorithms'][a]['std']:.3f}"
+                 for a in args.algos]
         score = entry["normalised_score"]
         lines.append(f"| {rate} | " + " | ".join(cells) + f" | {'' if score is None else f'{score:.2f}'} |")
     atomic_write_bytes(args.out / "summary.json", json.dumps(report, indent=2).encode())
@@ -75,7 +77,8 @@ def write_summary(args: argparse.Namespace, summaries: dict[float, dict], comman
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="lilac/PointReach-v0")
     parser.add_argument("--rates", nargs="+", type=float, default=[0.0, 0.2, 0.4, 0.6, 0.8])
     parser.add_argument("--algos", nargs="+", default=["lilac", "sac", "oracle"])
@@ -84,7 +87,8 @@ def main() -> None:
     parser.add_argument("--env-kwargs", default="", help="JSON environment arguments besides the rate")
     parser.add_argument("--set", nargs="*", default=[], help="as in benchmarks/learning.py")
     parser.add_argument("--jobs", type=int, default=2, help="runs at a time (one core each)")
-    parser.add_argument("--runs-dir", type=Path, default=None, help="where the full runs go (default runs/bench/<out>)")
+    parser.add_argument("--runs-dir", type=Path, default=None,
+                        help="where the full runs go (default runs/bench/<out>)")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--smooth", type=int, default=10)
     args = parser.parse_args()

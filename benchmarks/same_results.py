@@ -1,10 +1,13 @@
-"""Same seed, same rows: short runs of every algorithm and every simulator, fingerprinted, to show that a change
-of the code's structure leaves every result as it was.
+"""Same seed, same rows: short runs of every algorithm and every simulator, fingerprinted, to show that
+a change of the code's structure leaves every result as it was.
 
 Trains each algorithm on PointReach (25-step episodes) and SAC and LILAC on each real simulator, for a few
 hundred steps past the first gradient step, and records the SHA-256 of each run's ``episodes.csv`` rows
 without their wall time. ``--check FILE`` trains the same runs and compares them with a record made earlier
-(on the same processor: another one rounds differently from the first gradient step on).
+(on the same processor: another one rounds differently from the first gradient step on). LILAC runs with
+``--preset paper`` (its defaults before the recommended configuration), so that records made before and
+after that change compare; ``PointReach/lilac-default`` runs the defaults, where the code knows presets.
+A run the record does not hold is listed as new, not compared.
 
     python benchmarks/same_results.py --out results/same_results.json          # before the change
     python benchmarks/same_results.py --check results/same_results.json        # after it
@@ -50,15 +53,35 @@ SMALL = {"hidden": [32, 32], "batch_size": 32, "random_steps": 200, "learning_st
          "z1_dim": 4, "z2_dim": 2}
 
 
+#: LILAC's options, each in at least one run: every branch of its update is fingerprinted.
+LILAC_OPTIONS = {
+    "uniform-episodes": {"rl_episodes": 4, "train_latent": "mean", "standardize_obs": True,
+                         "encoder_pool": "attention", "prior_burn_in": 1, "beta2": "constant:1"},
+    "prior-latent": {"train_latent": "prior", "prior_burn_in": 1, "encoder_pool_hidden": [8]},
+    "context-and-prediction": {"decode_context": True, "predict_weight": 1.0, "filter_within_episode": True,
+                               "filter_every": 5, "act_latent": "sample", "beta1": "constant:0.5"},
+}
+
+
 def runs() -> dict[str, dict]:
-    """Name -> (environment, kwargs, algorithm, steps)."""
-    chosen = {f"PointReach/{algo}": ("lilac/PointReach-v0", {"episode_steps": 25}, algo, 500)
+    """Name -> (environment, kwargs, algorithm, steps, overrides over ``SMALL``)."""
+    chosen = {f"PointReach/{algo}": ("lilac/PointReach-v0", {"episode_steps": 25}, algo, 500, {})
               for algo in ("lilac", "sac", "oracle", "slac", "ppo")}
     for env, steps in (("SawyerReach", 600), ("HalfCheetahVel", 400), ("HalfCheetahWindVel", 400),
                        ("MinitaurMass", 400), ("OpenWorld", 400)):
         for algo in ("sac", "lilac"):
-            chosen[f"{env}/{algo}"] = (f"lilac/{env}-v0", {}, algo, steps)
-    return {name: {"env_id": e, "env_kwargs": k, "algo": a, "steps": s} for name, (e, k, a, s) in chosen.items()}
+            chosen[f"{env}/{algo}"] = (f"lilac/{env}-v0", {}, algo, steps, {})
+    for name, options in LILAC_OPTIONS.items():
+        chosen[f"PointReach/lilac-{name}"] = ("lilac/PointReach-v0", {"episode_steps": 25}, "lilac", 500,
+                                              options)
+    listed = {name: {"env_id": e, "env_kwargs": k, "algo": a, "steps": s, "overrides": o,
+                     "preset": "paper" if a == "lilac" else "default"}
+              for name, (e, k, a, s, o) in chosen.items()}
+    if "preset" in RunSpec.__dataclass_fields__:
+        listed["PointReach/lilac-default"] = {"env_id": "lilac/PointReach-v0",
+                                              "env_kwargs": {"episode_steps": 25}, "algo": "lilac",
+                                              "steps": 500, "overrides": {}, "preset": "default"}
+    return listed
 
 
 def fingerprint(folder: Path) -> str:
@@ -75,7 +98,10 @@ def train_all(scratch: Path) -> dict[str, str]:
         fields = algorithm(run["algo"]).config.__dataclass_fields__
         spec = RunSpec(env_id=run["env_id"], algo=run["algo"], seed=1, total_steps=run["steps"],
                        out=scratch / name, env_kwargs=run["env_kwargs"],
-                       overrides={k: v for k, v in SMALL.items() if k in fields}, progress=False, tensorboard=False)
+                       overrides={**{k: v for k, v in SMALL.items() if k in fields},
+                                  **run.get("overrides", {})},
+                       progress=False, tensorboard=False,
+                       **({"preset": run["preset"]} if "preset" in RunSpec.__dataclass_fields__ else {}))
         train(spec)
         prints[name] = fingerprint(spec.out)
         print(f"{name}: {prints[name][:16]}", flush=True)
@@ -83,16 +109,18 @@ def train_all(scratch: Path) -> dict[str, str]:
 
 
 def commit() -> str:
-    """The commit of the lilac package that ran (the checkout it was imported from, not the current folder's)."""
+    """The commit of the lilac package that ran (the checkout it was imported from, not the current
+    folder's)."""
     try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True,
-                              cwd=Path(lilac.__file__).parent).stdout.strip()
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              check=True, cwd=Path(lilac.__file__).parent).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     group = parser.add_mutually_exclusive_group(required=True)
     group.add_argument("--out", type=Path, help="write the record here")
     group.add_argument("--check", type=Path, help="compare with this record")
@@ -100,8 +128,9 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as scratch:
         prints = train_all(Path(scratch))
     if args.out:
-        record = {"command": shlex.join(["python", "benchmarks/same_results.py", *sys.argv[1:]]), "commit": commit(),
-                  "machine": machine_facts(1), "settings": SMALL, "runs": runs(), "fingerprints": prints}
+        record = {"command": shlex.join(["python", "benchmarks/same_results.py", *sys.argv[1:]]),
+                  "commit": commit(), "machine": machine_facts(1), "settings": SMALL, "runs": runs(),
+                  "fingerprints": prints}
         tmp = args.out.with_name(f".{args.out.name}.tmp")
         tmp.write_text(json.dumps(record, indent=2) + "\n")
         tmp.replace(args.out)
@@ -109,9 +138,12 @@ def main() -> None:
     record = json.loads(args.check.read_text())
     if record["machine"]["processor"] != machine_facts(1)["processor"]:
         print(f"note: the record was made on {record['machine']['processor']}; rounding may differ here")
-    differ = sorted(name for name, value in prints.items() if record["fingerprints"].get(name) != value)
-    print(f"{len(prints) - len(differ)} of {len(prints)} runs give the rows of {record['commit']}"
-          + (f"; these differ: {differ}" if differ else ""))
+    new = sorted(name for name in prints if name not in record["fingerprints"])
+    compared = {name: value for name, value in prints.items() if name not in new}
+    differ = sorted(name for name, value in compared.items() if record["fingerprints"][name] != value)
+    print(f"{len(compared) - len(differ)} of {len(compared)} runs give the rows of {record['commit']}"
+          + (f"; these differ: {differ}" if differ else "")
+          + (f"; new, not in the record: {new}" if new else ""))
     sys.exit(1 if differ else 0)
 
 

@@ -43,7 +43,8 @@ def window(samples: dict[int, tuple[float, float, float]], centre: int, half: in
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--episodes", type=int, default=5100)
     parser.add_argument("--episode-steps", type=int, default=20)
     parser.add_argument("--out", type=Path, default=Path("results/scale.json"))
@@ -67,7 +68,8 @@ def main() -> None:
               "settings": {**SETTINGS, "episode_steps": args.episode_steps},
               "machine": machine_facts(1),
               "early": early, "late": late,
-              "cpu_time_ratio_late_over_early": late["cpu_seconds_per_episode"] / early["cpu_seconds_per_episode"],
+              "cpu_time_ratio_late_over_early":
+                  late["cpu_seconds_per_episode"] / early["cpu_seconds_per_episode"],
               "memory_ratio_late_over_early": late["resident_mib"] / early["resident_mib"]}
     print(json.dumps(report, indent=2))
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -63,7 +63,8 @@ def by_hand(grid: Path, out: Path, jobs: int) -> float:
 
 def by_sweep(grid: Path, out: Path, jobs: int) -> float:
     started = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "lilac.cli", "sweep", str(grid), "--out", str(out), "--jobs", str(jobs)],
+    subprocess.run([sys.executable, "-m", "lilac.cli", "sweep", str(grid), "--out", str(out),
+                    "--jobs", str(jobs)],
                    check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     return time.perf_counter() - started
 
@@ -74,7 +75,8 @@ def rows(folder: Path) -> list[dict[str, str]]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--cells", type=int, default=8)
     parser.add_argument("--steps", type=int, default=1500, help="environment steps per cell")
     parser.add_argument("--jobs", type=int, default=2)
@@ -94,8 +96,10 @@ def main() -> None:
                 swept, hand = by_sweep(grid, sweep_out, args.jobs), by_hand(grid, hand_out, args.jobs)
             for cell in load_experiment(grid).cells():
                 if rows(cell.folder(hand_out)) != rows(cell.folder(sweep_out)):
-                    raise SystemExit(f"{cell.key}: the sweep's episodes.csv differs from the hand-started run's")
-            rounds.append({"by_hand_s": round(hand, 2), "sweep_s": round(swept, 2), "ratio": round(swept / hand, 4)})
+                    raise SystemExit(f"{cell.key}: the sweep's episodes.csv differs "
+                                     "from the hand-started run's")
+            rounds.append({"by_hand_s": round(hand, 2), "sweep_s": round(swept, 2),
+                           "ratio": round(swept / hand, 4)})
             print(json.dumps(rounds[-1]), flush=True)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)

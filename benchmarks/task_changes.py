@@ -61,7 +61,8 @@ def summarise(folders: list[Path], final_fraction: float) -> list[dict]:
         if not runs:
             raise ValueError(f"{folder / 'runs'} holds no <algo>-s<seed> run with an episodes.csv")
         for algo, seeds in runs.items():
-            row = {"folder": str(folder), "algo": algo, "seeds": sorted(seeds), "per_seed": [seeds[s] for s in sorted(seeds)]}
+            row = {"folder": str(folder), "algo": algo, "seeds": sorted(seeds),
+                   "per_seed": [seeds[s] for s in sorted(seeds)]}
             for key in ("changed", "stayed"):
                 values = [seeds[s][key] for s in sorted(seeds)]
                 row[key] = {"mean": statistics.fmean(values),
@@ -71,7 +72,8 @@ def summarise(folders: list[Path], final_fraction: float) -> list[dict]:
 
 
 def markdown(table: list[dict], command: str) -> str:
-    lines = [f"`{command}`", "", "| folder | algorithm | seeds | return, task changed | return, task stayed |",
+    lines = [f"`{command}`", "",
+             "| folder | algorithm | seeds | return, task changed | return, task stayed |",
              "|---|---|---|---|---|"]
     for row in table:
         lines.append(f"| {Path(row['folder']).name} | {row['algo']} | {len(row['seeds'])} | "
@@ -81,7 +83,8 @@ def markdown(table: list[dict], command: str) -> str:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("folders", nargs="+", type=Path, help="results folders of benchmarks/learning.py")
     parser.add_argument("--final-fraction", type=float, default=FINAL_FRACTION)
     parser.add_argument("--out", type=Path, required=True, help="output stem: writes OUT.json and OUT.md")

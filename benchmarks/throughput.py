@@ -105,7 +105,8 @@ def acting_rate(agent, env, steps: int) -> float:
 
 def timing_arguments(description: str, updates: int, rounds: int, out: str) -> argparse.Namespace:
     """The command line of a timing benchmark; fixes the torch threads and seeds torch."""
-    parser = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=description,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--updates", type=int, default=updates, help="gradient updates per round")
     parser.add_argument("--rounds", type=int, default=rounds)
     parser.add_argument("--threads", type=int, default=2)

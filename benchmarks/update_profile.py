@@ -91,7 +91,8 @@ def profile_updates(agent, updates: int) -> dict[str, object]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--updates", type=int, default=50, help="profiled updates per agent")
     parser.add_argument("--out", type=Path, default=Path("results/log/update_profile.json"))
     args = parser.parse_args()

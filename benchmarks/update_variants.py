@@ -40,7 +40,8 @@ def make_update(agent, loss_fn):
     def update() -> None:
         batch = agent.replay.sample_transitions(agent.config.batch_size, agent.generator)
         agent.optimizer.zero_grad(set_to_none=True)
-        loss_fn(batch["obs"], batch["action"], batch["reward"], batch["next_obs"], batch["terminated"]).backward()
+        loss_fn(batch["obs"], batch["action"], batch["reward"], batch["next_obs"],
+                batch["terminated"]).backward()
         agent.optimizer.step()
         agent.model.update_targets()
     return update
@@ -61,7 +62,8 @@ def variant(name: str):
     if name == "foreach_adam":
         agent.optimizer = torch.optim.Adam([{"params": g["params"], "lr": g["lr"]}
                                             for g in agent.optimizer.param_groups], foreach=True)
-    precision = (lambda: torch.autocast("cpu", dtype=torch.bfloat16)) if name == "bf16" else contextlib.nullcontext
+    precision = ((lambda: torch.autocast("cpu", dtype=torch.bfloat16)) if name == "bf16"
+                 else contextlib.nullcontext)
 
     def total_loss(obs, action, reward, next_obs, terminated):
         with precision():
@@ -80,10 +82,12 @@ def variant(name: str):
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--updates", type=int, default=200, help="updates per round")
     parser.add_argument("--rounds", type=int, default=3)
-    parser.add_argument("--variants", nargs="+", default=["eager", "compile", "bf16", "matmul_bf16", "foreach_adam"])
+    parser.add_argument("--variants", nargs="+",
+                        default=["eager", "compile", "bf16", "matmul_bf16", "foreach_adam"])
     parser.add_argument("--out", type=Path, default=Path("results/log/update_variants.json"))
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -103,8 +107,8 @@ def main() -> None:
                 update()
             rates[name].append(args.updates / (time.process_time() - start))
     medians = {name: round(statistics.median(values), 1) for name, values in rates.items()}
-    report = {"command": f"python benchmarks/update_variants.py --updates {args.updates} --rounds {args.rounds} "
-                         f"--variants {' '.join(args.variants)} --out {args.out}",
+    report = {"command": f"python benchmarks/update_variants.py --updates {args.updates} "
+                         f"--rounds {args.rounds} --variants {' '.join(args.variants)} --out {args.out}",
               "machine": machine_facts(1),
               "updates_per_cpu_s": medians, "rounds": rates, "warmup_20_updates_s": warmup_s,
               "over_eager": {name: round(medians[name] / medians["eager"], 2) for name in medians}

@@ -7,11 +7,11 @@ BIN=${BIN:-.venv/bin}
 ENV_ID=${DEMO_ENV:-lilac/PointReach-v0}
 STEPS=${DEMO_STEPS:-20000}
 # A folder of its own per configuration: a resume refuses a run folder made with other settings.
-DIR=${DEMO_DIR:-runs/demo/pointreach-25}
+DIR=${DEMO_DIR:-runs/demo/pointreach-25-recommended}
 # Sized to finish in a few minutes on two cores: 25-step episodes (800 goals in the lifetime), 2x64
 # networks instead of the paper's 3x256, the first updates after 1,000 steps, both methods on
-# standardised observations and LILAC's RL batch from 32 episodes over the replay (the configuration
-# of the returns check in tests/test_learning.py; README, Quick start).
+# standardised observations, LILAC otherwise the recommended one (the configuration of the returns
+# check in tests/test_learning.py; README, Quick start).
 SETTINGS=(--env-kwargs '{"episode_steps": 25}' --hidden '[64,64]' --batch-size 128 --random-steps 1000
           --learning-starts 1000 --standardize-obs true)
 
@@ -25,7 +25,7 @@ train() {
 
 train sac --no-progress &
 sac=$!
-train lilac --rl-episodes 32
+train lilac
 wait "$sac"
 "$BIN/lilac" plot "$DIR" -o "$DIR/learning_curves.png"
 # The trained LILAC on the goals that come next, its policy's mean actions, learning nothing.

@@ -7,8 +7,8 @@ from lilac.runconfig import RunSpec
 
 # Tiny settings, applied to the fields each algorithm's config has.
 TINY = {"hidden": [16, 16], "batch_size": 16, "random_steps": 100, "learning_starts": 100, "latent_dim": 2,
-        "encoder_hidden": [8], "decoder_hidden": [8], "prior_hidden": 8, "episode_windows": 2, "window_length": 1,
-        "context_steps": 8, "n_steps": 64, "n_epochs": 1, "pretrain_steps": 5,
+        "encoder_hidden": [8], "decoder_hidden": [8], "prior_hidden": 8, "episode_windows": 2,
+        "window_length": 1, "context_steps": 8, "n_steps": 64, "n_epochs": 1, "pretrain_steps": 5,
         "z1_dim": 4, "z2_dim": 2}
 
 

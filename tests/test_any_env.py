@@ -27,8 +27,8 @@ def tiny_cli(algo):
 @pytest.mark.parametrize("algo", ALGOS)
 def test_pendulum_trains_with_every_algorithm(tmp_path, algo):
     out = tmp_path / algo
-    assert main(["train", "Pendulum-v1", "--algo", algo, "--total-steps", "400", "--out", str(out), "--no-progress",
-                 "--no-tensorboard", *tiny_cli(algo)]) == 0
+    assert main(["train", "Pendulum-v1", "--algo", algo, "--total-steps", "400", "--out", str(out),
+                 "--no-progress", "--no-tensorboard", *tiny_cli(algo)]) == 0
     logged = rows(out)
     assert [r["task_index"] for r in logged] == ["1", "2"]  # no task_index in its info: the episode number
     assert not any(name.startswith("task_") and name != "task_index" for name in logged[0])
@@ -36,8 +36,9 @@ def test_pendulum_trains_with_every_algorithm(tmp_path, algo):
 
 def test_import_registers_a_users_environment_and_segments_cut_an_endless_one(tmp_path, capsys):
     out = tmp_path / "drift"
-    assert main(["train", "custom/Drift-v0", "--import", "tests.custom_envs", "--algo", "sac", "--total-steps", "120",
-                 "--out", str(out), "--no-progress", "--no-tensorboard", *tiny_cli("sac")]) == 0
+    assert main(["train", "custom/Drift-v0", "--import", "tests.custom_envs", "--algo", "sac",
+                 "--total-steps", "120", "--out", str(out), "--no-progress", "--no-tensorboard",
+                 *tiny_cli("sac")]) == 0
     assert [r["length"] for r in rows(out)] == ["20"] * 6
     assert json.loads((out / "config.json").read_text())["imports"] == ["tests.custom_envs"]
     # Resuming needs no --import again: the run keeps its imports.
@@ -54,7 +55,8 @@ def test_import_registers_a_users_environment_and_segments_cut_an_endless_one(tm
 
 @pytest.mark.parametrize("env_id, space", [("CartPole-v1", "Discrete(2)"), ("custom/Pixels-v0", "(8, 8, 3)")])
 def test_unsupported_spaces_are_refused_before_the_run_starts(tmp_path, capsys, env_id, space):
-    code = main(["train", env_id, "--import", "tests.custom_envs", "--algo", "lilac", "--out", str(tmp_path / "r")])
+    code = main(["train", env_id, "--import", "tests.custom_envs", "--algo", "lilac",
+                 "--out", str(tmp_path / "r")])
     message = capsys.readouterr().err
     assert code == 2 and message.count("\n") == 1
     assert space in message and "Box of one dimension" in message
@@ -109,13 +111,15 @@ def test_a_factory_and_a_schedule_object_train_from_python_and_resume_exactly(tm
 
 def test_a_python_run_resumes_only_with_its_factory_and_objects(tmp_path, capsys):
     train(python_spec(tmp_path, stop_after_episodes=2))
-    with pytest.raises(RunError, match="trained on the environment factory tests.test_any_env:point_reach, not "
+    with pytest.raises(RunError, match="trained on the environment factory "
+                                       "tests.test_any_env:point_reach, not "
                                        "tests.test_any_env:other_factory"):
         train(python_spec(tmp_path, env_id=other_factory), resume=True)
     with pytest.raises(RunError, match=r"env_kwargs \['schedule'\] that JSON cannot hold"):
         train(python_spec(tmp_path, env_kwargs={}), resume=True)
     assert main(["train", "tests.test_any_env:point_reach", "--out", str(tmp_path / "run"), "--resume"]) == 2
-    assert "that JSON cannot hold" in capsys.readouterr().err  # the factory is found by its name, the schedule not
+    # the factory is found by its name, the schedule not
+    assert "that JSON cannot hold" in capsys.readouterr().err
 
 
 def set_gravity(env, task):
@@ -124,7 +128,8 @@ def set_gravity(env, task):
 
 def pendulum(oracle=False):
     """The README's example: Pendulum whose gravity follows a sine over the lifetime."""
-    return DPMDPWrapper(gym.make("Pendulum-v1"), FunctionSchedule(lambda i: {"g": 10.0 + 2.0 * np.sin(0.5 * i)}),
+    return DPMDPWrapper(gym.make("Pendulum-v1"),
+                        FunctionSchedule(lambda i: {"g": 10.0 + 2.0 * np.sin(0.5 * i)}),
                         set_gravity, oracle=oracle)
 
 
@@ -161,11 +166,12 @@ def test_the_wrapper_keeps_a_random_lifetime_across_a_checkpoint():
 
 @pytest.mark.parametrize("algo", ["lilac", "sac", "oracle"])
 def test_lilac_sac_and_the_oracle_train_on_the_wrapper_and_resume_exactly(tmp_path, algo):
-    spec = RunSpec(env_id=pendulum, algo=algo, seed=0, total_steps=1000, out=tmp_path / "whole", progress=False,
-                   tensorboard=False, overrides=tiny_overrides(algo))
+    spec = RunSpec(env_id=pendulum, algo=algo, seed=0, total_steps=1000, out=tmp_path / "whole",
+                   progress=False, tensorboard=False, overrides=tiny_overrides(algo))
     train(spec)
     logged = rows(tmp_path / "whole")
-    assert [float(r["task_g"]) for r in logged] == pytest.approx([10 + 2 * np.sin(0.5 * i) for i in range(1, 6)])
+    assert [float(r["task_g"]) for r in logged] == pytest.approx([10 + 2 * np.sin(0.5 * i)
+                                                                  for i in range(1, 6)])
     split = RunSpec(**{**spec.__dict__, "out": tmp_path / "split", "stop_after_episodes": 3})
     train(split)
     train(RunSpec(**{**split.__dict__, "stop_after_episodes": None}), resume=True)

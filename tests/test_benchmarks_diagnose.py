@@ -109,8 +109,8 @@ def test_off_path_error_scores_another_episodes_states_against_the_own_goal():
     for e in range(3):
         states = batch.next_obs[e - 1][batch.mask[e - 1].bool()].numpy()
         errors += list(np.abs(centre + np.linalg.norm(states - goals[e], axis=1)))
-    assert diagnose_lilac.decoder_off_path_error(agent.decoder, agent.scales, batch, transitions, means, goals) == \
-        pytest.approx(np.mean(errors), rel=1e-5)
+    assert diagnose_lilac.decoder_off_path_error(agent.decoder, agent.scales, batch, transitions, means,
+                                                 goals) == pytest.approx(np.mean(errors), rel=1e-5)
 
 
 def test_a_last_row_still_being_written_is_left_out(tmp_path):

@@ -22,15 +22,15 @@ METRICS = ("goal_error", "goal_error_train", "decoder_reward_error", "decoder_re
 
 def tiny(**fields) -> GoalInferenceVariant:
     """A variant of the tiny run's sizes."""
-    return GoalInferenceVariant(**{"encoder_hidden": [8], "decoder_hidden": [8], "latent_dim": 3, "context_steps": 8,
-                                   "episodes_per_step": 4, **fields})
+    return GoalInferenceVariant(**{"encoder_hidden": [8], "decoder_hidden": [8], "latent_dim": 3,
+                                   "context_steps": 8, "episodes_per_step": 4, **fields})
 
 
 @pytest.fixture(scope="module")
 def lilac_run(tmp_path_factory):
     """A finished tiny LILAC run on PointReach (25-step episodes, a drifting 2-D goal): 24 episodes."""
-    spec = point_reach_spec(tmp_path_factory.mktemp("goal-inference"), "lilac", "run", tiny_overrides("lilac"),
-                            total_steps=600)
+    spec = point_reach_spec(tmp_path_factory.mktemp("goal-inference"), "lilac", "run",
+                            tiny_overrides("lilac"), total_steps=600)
     train(spec)
     return spec.out
 
@@ -51,13 +51,14 @@ def test_read_out_of_latents_that_carry_nothing_is_the_distance_to_the_mean_goal
     assert held_out_goal_error(means, goals, train_rows, test_rows)["goal_error"] == pytest.approx(expected)
 
 
-@pytest.mark.parametrize("text, named", [("{", "JSON object"), ('{"widht": 3}', "widht"), ("[1, 2]", "[1, 2]"),
-                                         ('{"objective": "oracle"}', "'oracle'"),
-                                         ('{"objective": "true_goal", "supervised_warm_start": true}', "'true_goal'"),
-                                         ('{"scored_episode_offset": -1}', "-1"),
-                                         ('{"pool": "max"}', "'max'"), ('{"encoder_hidden": []}', "encoder_hidden"),
-                                         ('{"episodes_per_step": 0}', "episodes_per_step"),
-                                         ('{"context_steps": 2.5}', "2.5"), ('{"kl_weight": -1}', "kl_weight")])
+@pytest.mark.parametrize("text, named", [
+    ("{", "JSON object"), ('{"widht": 3}', "widht"), ("[1, 2]", "[1, 2]"),
+    ('{"objective": "oracle"}', "'oracle'"),
+    ('{"objective": "true_goal", "supervised_warm_start": true}', "'true_goal'"),
+    ('{"scored_episode_offset": -1}', "-1"),
+    ('{"pool": "max"}', "'max'"), ('{"encoder_hidden": []}', "encoder_hidden"),
+    ('{"episodes_per_step": 0}', "episodes_per_step"),
+    ('{"context_steps": 2.5}', "2.5"), ('{"kl_weight": -1}', "kl_weight")])
 def test_bad_variants_are_refused_with_what_was_wrong(text, named):
     with pytest.raises(SystemExit, match=named.replace("[", r"\[").replace("]", r"\]")):
         GoalInferenceVariant.from_json(text)
@@ -67,7 +68,8 @@ def test_every_objective_fits_and_reports_its_errors(lilac_run):
     variants = [tiny(name=o, objective=o) for o in goal_inference.OBJECTIVES]
     variants += [tiny(name=name, **extra) for name, extra in (
         ("warm", {"supervised_warm_start": True}), ("next", {"scored_episode_offset": 1}),
-        ("autoencoder", {"kl_weight": 0.0, "sample_latent": False}), ("reward-only", {"decode_state": False}))]
+        ("autoencoder", {"kl_weight": 0.0, "sample_latent": False}),
+        ("reward-only", {"decode_state": False}))]
     result = evaluate_run(lilac_run, variants, steps=20, seed=0)
     assert result["episodes"] == 24 and result["held_out"] == 6
     fitted = {v["name"]: v for v in result["variants"]}
@@ -76,7 +78,8 @@ def test_every_objective_fits_and_reports_its_errors(lilac_run):
     assert "decoder_reward_error" not in fitted["supervised"] and "goal_error" in fitted["supervised"]
     assert "goal_error" not in fitted["true_goal"] and "decoder_reward_error_off_path" in fitted["true_goal"]
     # The objectives other than the ELBO's have a latent of the goal's size, whatever latent_dim says.
-    assert (fitted["elbo"]["latent_dim"], fitted["supervised"]["latent_dim"], fitted["true_goal"]["latent_dim"]) == (3, 2, 2)
+    assert (fitted["elbo"]["latent_dim"], fitted["supervised"]["latent_dim"],
+            fitted["true_goal"]["latent_dim"]) == (3, 2, 2)
     values = [v[k] for v in fitted.values() for k in METRICS if k in v]
     assert values and all(math.isfinite(x) and x >= 0 for x in values)
     assert result["goal_error_of_the_mean_goal"] > 0
@@ -91,7 +94,8 @@ def test_the_flags_change_the_fit(lilac_run):
 
 
 def test_the_supervised_fit_learns_the_goal(lilac_run):
-    result = evaluate_run(lilac_run, [tiny(objective="supervised", encoder_hidden=[32], lr=3e-3)], steps=1500, seed=0)
+    result = evaluate_run(lilac_run, [tiny(objective="supervised", encoder_hidden=[32], lr=3e-3)],
+                          steps=1500, seed=0)
     assert result["variants"][0]["goal_error_train"] < 0.5 * result["goal_error_of_the_mean_goal"]
 
 

@@ -10,8 +10,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def test_rate_benchmark_runs_each_rate_and_summarises(tmp_path):
     out = tmp_path / "out"
-    subprocess.run([sys.executable, str(ROOT / "benchmarks" / "rate.py"), "--rates", "0", "0.5", "--algos", "sac",
-                    "--seeds", "0", "--total-steps", "50", "--env-kwargs", '{"episode_steps": 25}',
+    subprocess.run([sys.executable, str(ROOT / "benchmarks" / "rate.py"), "--rates", "0", "0.5",
+                    "--algos", "sac", "--seeds", "0", "--total-steps", "50",
+                    "--env-kwargs", '{"episode_steps": 25}',
                     "--set", "hidden=[8]", "batch_size=8", "random_steps=25", "learning_starts=25",
                     "--jobs", "2", "--runs-dir", str(tmp_path / "runs"), "--out", str(out)],
                    check=True, capture_output=True, cwd=ROOT)

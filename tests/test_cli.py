@@ -15,8 +15,8 @@ def test_help_lists_every_option_with_default(capsys):
     with pytest.raises(SystemExit):
         main(["train", "--help"])
     text = capsys.readouterr().out
-    for option in ["--algo", "--seed", "--total-steps", "--out", "--resume", "--latent-dim", "--beta1", "--gamma",
-                   "--filter-within-episode"]:
+    for option in ["--algo", "--seed", "--total-steps", "--out", "--resume", "--latent-dim", "--beta1",
+                   "--gamma", "--filter-within-episode"]:
         assert option in text
     assert "default" in text and "(default: None)" not in text
 
@@ -36,7 +36,8 @@ def test_config_help_and_unknown_environment(capsys):
     (["train", "lilac/PointReach-v0", "--algo", "sac", "--latent-dim", "4"], "does not apply"),
     (["train", "lilac/PointReach-v0", "--gamma", "high"], "expects float"),
     (["train", "lilac/PointReach-v0", "--env-kwargs", '{"rate": -1}'], "rate"),
-    (["train", "lilac/PointReach-v0", "--env-kwargs", '{"schedule": {"kind": "walk"}}'], "schedule kind must be one of"),
+    (["train", "lilac/PointReach-v0", "--env-kwargs", '{"schedule": {"kind": "walk"}}'],
+     "schedule kind must be one of"),
     (["train", "lilac/PointReach-v0", "--hidden", "5"], "hidden must be a non-empty list"),
     (["train", "lilac/PointReach-v0", "--hidden", "[0]"], "hidden must be a non-empty list"),
     (["train", "lilac/PointReach-v0", "--batch-size", "0"], "batch_size must be a positive"),
@@ -60,8 +61,10 @@ def test_unwritable_output_folder(tmp_path, capsys):
 
 def test_train_existing_resume_and_plot(tmp_path, capsys):
     out = tmp_path / "run"
-    assert main(["train", "lilac/PointReach-v0", "--algo", "sac", "--total-steps", "40", "--out", str(out), *TINY]) == 0
-    assert main(["train", "lilac/PointReach-v0", "--algo", "sac", "--total-steps", "40", "--out", str(out), *TINY]) == 2
+    assert main(["train", "lilac/PointReach-v0", "--algo", "sac", "--total-steps", "40", "--out", str(out),
+                 *TINY]) == 0
+    assert main(["train", "lilac/PointReach-v0", "--algo", "sac", "--total-steps", "40", "--out", str(out),
+                 *TINY]) == 2
     assert "--resume" in capsys.readouterr().err
     assert main(["train", "lilac/PointReach-v0", "--algo", "sac", "--total-steps", "60", "--out", str(out),
                  "--resume", *TINY]) == 0
@@ -79,7 +82,8 @@ def test_train_existing_resume_and_plot(tmp_path, capsys):
 
 
 def test_console_script_runs():
-    result = subprocess.run([sys.executable, "-m", "lilac.cli", "envs"], capture_output=True, text=True, check=True)
+    result = subprocess.run([sys.executable, "-m", "lilac.cli", "envs"], capture_output=True, text=True,
+                            check=True)
     assert "lilac/SawyerReach-v0" in result.stdout
 
 
@@ -94,8 +98,10 @@ def test_a_schedule_spec_from_the_command_line_drives_the_run_and_is_saved(tmp_p
     out = tmp_path / "run"
     spec = {"kind": "markov_jumps", "modes": [{"goal": [0.1, 0.0, 0.2]}, {"goal": [-0.1, 0.0, 0.2]}],
             "stay_probability": 0.5}
-    args = [a if a != '{"episode_steps": 10}' else json.dumps({"episode_steps": 10, "schedule": spec}) for a in TINY]
-    assert main(["train", "lilac/PointReach-v0", "--algo", "sac", "--total-steps", "200", "--out", str(out), *args]) == 0
+    args = [a if a != '{"episode_steps": 10}' else json.dumps({"episode_steps": 10, "schedule": spec})
+            for a in TINY]
+    assert main(["train", "lilac/PointReach-v0", "--algo", "sac", "--total-steps", "200", "--out", str(out),
+                 *args]) == 0
     assert json.loads((out / "config.json").read_text())["env_kwargs"]["schedule"] == spec
     with open(out / "episodes.csv", newline="") as handle:
         goals = [float(row["task_goal_0"]) for row in csv.DictReader(handle)]

@@ -12,8 +12,9 @@ FENCE = re.compile(r"^```.*?^```", re.MULTILINE | re.DOTALL)
 
 
 def slug(heading: str) -> str:
-    """GitHub's anchor of a heading: lower case, punctuation dropped, spaces to hyphens."""
-    text = re.sub(r"[`*_]|\[([^\]]*)\]\([^)]*\)", r"\1", heading.strip()).lower()
+    """GitHub's anchor of a heading: lower case, punctuation dropped, spaces to hyphens. An underscore
+    inside a word (J_pred) is kept: only one that opens or closes emphasis is markup."""
+    text = re.sub(r"[`*]|(?<!\w)_|_(?!\w)|\[([^\]]*)\]\([^)]*\)", r"\1", heading.strip()).lower()
     return re.sub(r"[^\w\- ]", "", text).replace(" ", "-")
 
 
@@ -48,5 +49,6 @@ def test_every_relative_link_resolves(document):
 
 
 def test_the_slug_follows_github():
-    assert slug(" LILAC as implemented (`src/lilac/agents/lilac.py`)") == "lilac-as-implemented-srclilacagentslilacpy"
+    assert slug(" LILAC as implemented (`src/lilac/agents/lilac.py`)") == \
+        "lilac-as-implemented-srclilacagentslilacpy"
     assert slug("Sawyer 40k: the 2×256 networks") == "sawyer-40k-the-2256-networks"

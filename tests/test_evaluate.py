@@ -142,7 +142,8 @@ def test_cli_evaluate_writes_the_episodes(tmp_path, capsys):
     out = tmp_path / "eval.csv"
     assert main(["evaluate", str(spec.out), "--episodes", "2", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
-    assert "mean return" in printed and out.read_text().splitlines()[0].startswith("episode,task_index,return")
+    assert "mean return" in printed and \
+        out.read_text().splitlines()[0].startswith("episode,task_index,return")
     assert len(out.read_text().splitlines()) == 3
 
 

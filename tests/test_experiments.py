@@ -42,9 +42,9 @@ def test_cells_folders_and_commands():
     assert [c.key for c in cells] == ["reach/sac/s0", "reach/sac/s1", "reach/ppo/s0", "reach/ppo/s1"]
     assert [c.total_steps for c in cells] == [300, 300, 600, 600]
     assert cells[0].folder(Path("out")) == Path("out/reach/sac/s0")
-    assert cells[0].command(Path("out")) == ("lilac train lilac/PointReach-v0 --algo sac --seed 0 --total-steps 300 "
-                                             "--out out/reach/sac/s0 --env-kwargs '{\"episode_steps\": 25}' "
-                                             "--hidden '[16, 16]'")
+    assert cells[0].command(Path("out")) == ("lilac train lilac/PointReach-v0 --algo sac --seed 0 "
+                                             "--total-steps 300 --out out/reach/sac/s0 "
+                                             "--env-kwargs '{\"episode_steps\": 25}' --hidden '[16, 16]'")
     assert [c.total_steps for c in experiment.cells("paper")] == [1000, 1000, 5000, 5000]
 
 
@@ -55,15 +55,18 @@ def test_cells_folders_and_commands():
     ({"default_scale": "huge"}, "default_scale 'huge'"),
     ({"methods": {"x": {"algo": "dqn"}}}, "unknown algorithm 'dqn' in methods.x.algo"),
     ({"methods": {"x": {"algo": "sac", "overrides": {"hiden": [4]}}}}, "unknown hyperparameter(s) ['hiden']"),
-    ({"methods": {"x": {"algo": "sac", "overrides": {"batch_size": 0}}}}, "batch_size must be a positive number"),
+    ({"methods": {"x": {"algo": "sac", "overrides": {"batch_size": 0}}}},
+     "batch_size must be a positive number"),
     ({"methods": {"x": {"algo": "sac", "learning_rate": 1}}}, "unknown key 'learning_rate' in methods.x"),
     ({"methods": {"x": {"algo": "sac", "steps": {"quick": 10}}}}, "every budget must give each scale"),
     ({"methods": {"x": {"algo": "sac", "environments": ["moon"]}}}, "names 'moon'"),
     ({"methods": {"a/b": {"algo": "sac"}}}, "method name 'a/b'"),
-    ({"environments": {"r": {"id": "lilac/Nope-v0", "steps": {"quick": 1}}}}, "unknown environment 'lilac/Nope-v0'"),
+    ({"environments": {"r": {"id": "lilac/Nope-v0", "steps": {"quick": 1}}}},
+     "unknown environment 'lilac/Nope-v0'"),
     ({"environments": {"r": {"id": "lilac/PointReach-v0", "kwargs": {"speed": 1}, "steps": {"quick": 1}}}},
      "environments.r.kwargs: lilac/PointReach-v0 got unknown keyword argument(s) ['speed']"),
-    ({"environments": {"r": {"id": "lilac/PointReach-v0", "steps": {"quick": -1}}}}, "must be a positive whole number"),
+    ({"environments": {"r": {"id": "lilac/PointReach-v0", "steps": {"quick": -1}}}},
+     "must be a positive whole number"),
     ({"environments": {"r": {"id": "lilac/PointReach-v0"}}}, "lacks 'steps'"),
     ({"environments": {"r": {"id": 5, "steps": {"quick": 1}}}}, "environments.r.id must be a registered"),
     ({"environments": {"r": {"id": "lilac/PointReach-v0", "steps": {}}}}, "steps names no scale"),
@@ -73,8 +76,10 @@ def test_cells_folders_and_commands():
     ({"methods": {"x": {"algo": ["sac"]}}}, "unknown algorithm ['sac']"),
     ({"environments": {"r": {"id": "lilac/PointReach-v0", "steps": {"quick": 1, "paper": 2},
                              "overrides": {"encoder_pool": "attention"}}}},
-     "methods.sac.overrides (with environments.r.overrides) on r: unknown hyperparameter(s) ['encoder_pool']"),
-    ({"environments": {"r": {"id": "lilac/PointReach-v0", "steps": {"quick": 1, "paper": 2}, "overrides": 3}}},
+     "methods.sac.overrides (with environments.r.overrides) on r: "
+     "unknown hyperparameter(s) ['encoder_pool']"),
+    ({"environments": {"r": {"id": "lilac/PointReach-v0", "steps": {"quick": 1, "paper": 2},
+                             "overrides": 3}}},
      "environments.r.overrides must be a table"),
     ({"seeds": [[0]]}, "seeds must be"),
     ({"default_scale": ["quick"]}, "default_scale ['quick']"),
@@ -107,13 +112,14 @@ def test_unknown_scale_and_unreadable_files(tmp_path):
 
 def test_a_users_environment_enters_a_grid_by_its_imports():
     experiment = parse_experiment(grid(environments={"drift": {
-        "id": "custom/Drift-v0", "imports": ["tests.custom_envs"], "kwargs": {"endless": True}, "segment_steps": 20,
-        "steps": {"quick": 100, "paper": 1000}}}))
+        "id": "custom/Drift-v0", "imports": ["tests.custom_envs"], "kwargs": {"endless": True},
+        "segment_steps": 20, "steps": {"quick": 100, "paper": 1000}}}))
     cell = experiment.cells()[0]
     assert cell.imports == ("tests.custom_envs",) and cell.segment_steps == 20
     assert "--import tests.custom_envs --segment-steps 20" in cell.command(Path("out"))
     with pytest.raises(ExperimentError, match="environments.x: cannot import 'nowhere'"):
-        parse_experiment(grid(environments={"x": {"id": "a/B-v0", "imports": ["nowhere"], "steps": {"quick": 1}}}))
+        parse_experiment(grid(environments={"x": {"id": "a/B-v0", "imports": ["nowhere"],
+                                                  "steps": {"quick": 1}}}))
 
 
 def test_the_candidates_grid_parses_with_its_schedules():

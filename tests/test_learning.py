@@ -24,9 +24,12 @@ import torch
 from lilac.runconfig import RunSpec
 from lilac.train import Trainer
 
-SETTINGS = {"hidden": [32, 32], "batch_size": 64, "random_steps": 500, "learning_starts": 500, "latent_dim": 4,
-            "encoder_hidden": [32, 32], "decoder_hidden": [32, 32], "prior_hidden": 32, "context_steps": 16,
-            "beta1": "constant:0", "beta2": "constant:0"}
+#: The prior's check runs Algorithm 1 (``--preset paper``): the prior learns the same way under the
+#: recommended switches, which change what the posteriors carry. Measured on this machine at seed 0,
+#: trained R^2 0.55 with the paper's switches and 0.31 with the recommended ones (too near the bound).
+SETTINGS = {"hidden": [32, 32], "batch_size": 64, "random_steps": 500, "learning_starts": 500,
+            "latent_dim": 4, "encoder_hidden": [32, 32], "decoder_hidden": [32, 32], "prior_hidden": 32,
+            "context_steps": 16, "beta1": "constant:0", "beta2": "constant:0"}
 
 
 def frozen_episodes(trainer, count):
@@ -59,7 +62,8 @@ def held_out_r2(features, targets):
 
 def lifetime(tmp_path, name, steps):
     spec = RunSpec(env_id="lilac/PointReach-v0", algo="lilac", seed=0, total_steps=steps, out=tmp_path / name,
-                   env_kwargs={"episode_steps": 25}, overrides=SETTINGS, progress=False, tensorboard=False)
+                   env_kwargs={"episode_steps": 25}, overrides=SETTINGS, preset="paper", progress=False,
+                   tensorboard=False)
     trainer = Trainer(spec)
     while trainer.env_steps < steps:
         trainer.run_episode()
@@ -78,8 +82,10 @@ def test_prior_predicts_the_coming_goal(tmp_path):
     priors, posteriors, goals = frozen_episodes(lifetime(tmp_path, "trained", 6000), 80)
     untrained, trained = latent_r2(untrained_priors, untrained_posteriors), latent_r2(priors, posteriors)
     probe = held_out_r2(priors, goals)
-    print(f"latent prediction R^2: untrained {untrained:.2f}, trained {trained:.2f}; goal probe R^2 {probe:.2f}")
-    assert untrained < 0.0, f"an untrained prior should not predict the coming posterior (R^2 {untrained:.2f})"
+    print(f"latent prediction R^2: untrained {untrained:.2f}, trained {trained:.2f}; "
+          f"goal probe R^2 {probe:.2f}")
+    assert untrained < 0.0, \
+        f"an untrained prior should not predict the coming posterior (R^2 {untrained:.2f})"
     assert trained > 0.3, f"the trained prior should predict the coming posterior (R^2 {trained:.2f})"
     assert probe > 0.5, f"the prior should predict the coming goal on held-out episodes (R^2 {probe:.2f})"
 

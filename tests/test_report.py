@@ -18,8 +18,8 @@ def fake_run(folder, algo, seed, returns, env_id="lilac/PointReach-v0", env_kwar
     """A run folder as `lilac train` leaves it, with the given episode returns."""
     folder.mkdir(parents=True)
     total = total_steps or steps_per_episode * len(returns)
-    config = {"env_id": env_id, "env_kwargs": env_kwargs or {}, "algo": algo, "seed": seed, "total_steps": total,
-              "hyperparameters": to_dict(resolve_config(env_id, algo, overrides or {}))}
+    config = {"env_id": env_id, "env_kwargs": env_kwargs or {}, "algo": algo, "seed": seed,
+              "total_steps": total, "hyperparameters": to_dict(resolve_config(env_id, algo, overrides or {}))}
     (folder / "config.json").write_text(json.dumps(config))
     with open(folder / "episodes.csv", "w", newline="") as handle:
         writer = csv.writer(handle)
@@ -36,7 +36,8 @@ def grid(root, finals):
 
 
 def test_scores_and_probabilities_follow_the_final_returns(tmp_path):
-    grid(tmp_path / "g", {"lilac": [-1.0, -2.0, -3.0], "sac": [-10.0, -11.0, -12.0], "oracle": [0.0, 0.0, 0.0]})
+    grid(tmp_path / "g", {"lilac": [-1.0, -2.0, -3.0], "sac": [-10.0, -11.0, -12.0],
+                          "oracle": [0.0, 0.0, 0.0]})
     write_report(tmp_path / "g", tmp_path / "r", reps=500)
     report = json.loads((tmp_path / "r/report.json").read_text())
     env = report["environments"]["Reach"]
@@ -113,7 +114,8 @@ def test_unfinished_runs_are_left_out_and_named(tmp_path):
 
 def test_a_folder_with_no_finished_run_is_a_one_line_error(tmp_path, capsys):
     fake_run(tmp_path / "g/Reach/lilac/s0", "lilac", 0, np.zeros(4), total_steps=1000)
-    with pytest.raises(ReportError, match=r"no finished run under .* \(1 run\(s\) still short of their steps\)"):
+    with pytest.raises(ReportError,
+                       match=r"no finished run under .* \(1 run\(s\) still short of their steps\)"):
         write_report(tmp_path / "g", tmp_path / "r")
     assert main(["report", str(tmp_path / "g")]) == 2
     assert capsys.readouterr().err.count("\n") == 1

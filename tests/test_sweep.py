@@ -67,8 +67,8 @@ def test_done_cells_are_skipped_even_without_a_checkpoint(tmp_path, capsys):
     before = (folder / "episodes.csv").read_bytes()
     assert sweep(experiment, SweepOptions(out=tmp_path / "grid", jobs=1)) == {"reach/sac/s0": "done"}
     assert (folder / "episodes.csv").read_bytes() == before and not (folder / "checkpoint.pt").exists()
-    assert main(["sweep", str(write_grid(tmp_path, methods=("sac",), seeds=(0,))), "--out", str(tmp_path / "grid"),
-                 "--dry-run"]) == 0
+    assert main(["sweep", str(write_grid(tmp_path, methods=("sac",), seeds=(0,))),
+                 "--out", str(tmp_path / "grid"), "--dry-run"]) == 0
     assert "reach/sac/s0 [done]" in capsys.readouterr().out
 
 
@@ -161,7 +161,8 @@ def test_the_ray_backend_needs_ray_and_a_reachable_cluster(tmp_path, monkeypatch
 def test_an_unreachable_ray_address_is_one_line(tmp_path, capsys):
     pytest.importorskip("ray")
     path = write_grid(tmp_path, methods=("sac",), seeds=(0,))
-    code = main(["sweep", str(path), "--out", str(tmp_path / "g"), "--backend", "ray", "--ray-address", "127.0.0.1:1"])
+    code = main(["sweep", str(path), "--out", str(tmp_path / "g"), "--backend", "ray",
+                 "--ray-address", "127.0.0.1:1"])
     message = capsys.readouterr().err
     assert code == 2 and "cannot reach the Ray cluster at '127.0.0.1:1': nothing answers there" in message
     assert message.strip().count("\n") == 0

@@ -116,7 +116,8 @@ def test_existing_run_needs_resume(tmp_path):
         train(spec)
 
 
-@pytest.mark.parametrize("damage,message", [("cut", "corrupt or truncated"), ("flip", "do not match their digest")])
+@pytest.mark.parametrize("damage,message", [("cut", "corrupt or truncated"),
+                                            ("flip", "do not match their digest")])
 def test_damaged_checkpoint_is_refused(tmp_path, damage, message):
     spec = small_spec(tmp_path, "sac", total_steps=50)
     train(spec)
@@ -165,7 +166,8 @@ def test_log_that_lost_or_changed_rows_is_refused(tmp_path, damage):
 @pytest.mark.parametrize("env_id,env_kwargs,message", [
     ("lilac/PointReach-v0", {"episode_steps": 25, "colour": "red"}, "cannot make"),
     # A task the schedule gives but the simulator refuses (steps longer than the Open World's sensing).
-    ("lilac/OpenWorld-v0", {"schedule": {"kind": "constant", "values": {"wind": [0, 0], "action_scale": 5.0}}},
+    ("lilac/OpenWorld-v0",
+     {"schedule": {"kind": "constant", "values": {"wind": [0, 0], "action_scale": 5.0}}},
      "refused its first task"),
 ])
 def test_failed_start_leaves_no_run_behind(tmp_path, env_id, env_kwargs, message):
@@ -213,14 +215,15 @@ def test_run_older_than_a_moved_default_resumes_with_its_earlier_value():
 
 
 def test_run_written_under_an_earlier_name_reads_in_todays():
-    older = {"env_id": "lilac/PointReach-v0", "algo": "lilac", "hyperparameters": {"standardize_rl_obs": True}}
+    older = {"env_id": "lilac/PointReach-v0", "algo": "lilac",
+             "hyperparameters": {"standardize_rl_obs": True}}
     hyper = with_current_defaults(older)["hyperparameters"]
     assert hyper["standardize_obs"] is True and "standardize_rl_obs" not in hyper
 
 
 def test_non_finite_loss_stops_and_keeps_checkpoint(tmp_path):
-    spec = small_spec(tmp_path, "sac", total_steps=200, overrides={**SMALL, "lr_critic": 1e30, "lr_actor": 1e30},
-                      checkpoint_interval_s=0.0)
+    spec = small_spec(tmp_path, "sac", total_steps=200,
+                      overrides={**SMALL, "lr_critic": 1e30, "lr_actor": 1e30}, checkpoint_interval_s=0.0)
     with pytest.raises(NonFiniteLossError, match="non-finite"):
         train(spec)
     assert (spec.out / CHECKPOINT_NAME).exists()
@@ -287,20 +290,23 @@ def test_a_full_disk_keeps_the_last_checkpoint_and_leaves_no_temporary_file(tmp_
     intact last checkpoint, and --resume after freeing space continues to the uninterrupted rows."""
     whole = point_reach_spec(tmp_path, "sac", "whole", tiny_overrides("sac"), total_steps=300)
     train(whole)
-    spec = point_reach_spec(tmp_path, "sac", "full", tiny_overrides("sac"), total_steps=300, checkpoint_interval_s=0)
+    spec = point_reach_spec(tmp_path, "sac", "full", tiny_overrides("sac"), total_steps=300,
+                            checkpoint_interval_s=0)
     Trainer(dataclasses.replace(spec, stop_after_episodes=4)).run()
     real_fsync = lilac.io.os.fsync
 
     def disk_full(fd):
         real_fsync(fd)
-        if os.readlink(f"/proc/self/fd/{fd}").endswith(f".checkpoint.pt.{os.getpid()}.tmp"):  # the log still syncs
+        if os.readlink(f"/proc/self/fd/{fd}").endswith(
+                f".checkpoint.pt.{os.getpid()}.tmp"):  # the log still syncs
             raise OSError(errno.ENOSPC, "No space left on device")
 
     monkeypatch.setattr(lilac.io.os, "fsync", disk_full)
     with pytest.raises(RunError) as error:
         train(spec, resume=True)
     message = str(error.value)
-    assert f"cannot write {spec.out / 'checkpoint.pt'}" in message and "bytes): No space left on device" in message
+    assert f"cannot write {spec.out / 'checkpoint.pt'}" in message and \
+        "bytes): No space left on device" in message
     assert "the last checkpoint" in message and "is intact" in message
     assert not list(spec.out.glob(".checkpoint.pt*.tmp"))
     monkeypatch.setattr(lilac.io.os, "fsync", real_fsync)

@@ -90,6 +90,6 @@ def load_checkpoint(path: Path, fingerprint: str) -> dict[str, Any]:
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         raise RunError(f"checkpoint {path} is not a lilac checkpoint of format {CHECKPOINT_FORMAT}")
     if state.get("fingerprint") != fingerprint:
-        raise RunError(f"checkpoint {path} belongs to a different configuration than {path.parent}/config.json; "
-                       f"refusing to resume")
+        raise RunError(f"checkpoint {path} belongs to a different configuration than "
+                       f"{path.parent}/config.json; refusing to resume")
     return state

@@ -1,4 +1,5 @@
-"""The ``lilac`` command: train, resume, plot, evaluate, sweep a grid, report it, and inspect presets and environments."""
+"""The ``lilac`` command: train, resume, plot, evaluate, sweep a grid, report it, and inspect presets
+and environments."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from lilac.agents.config import field_help, parse_value
-from lilac.presets import ALGORITHMS, algorithm, resolve_config
+from lilac.presets import ALGORITHMS, PRESETS, algorithm, resolve_config
 
 
 class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -50,14 +51,15 @@ def _owners(name: str) -> list[str]:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="lilac", description="Deep RL amidst lifelong non-stationarity: train LILAC and baselines on DP-MDPs.",
+        prog="lilac",
+        description="Deep RL amidst lifelong non-stationarity: train LILAC and baselines on DP-MDPs.",
         formatter_class=_HelpFormatter)
     commands = parser.add_subparsers(dest="command", required=True)
 
     train = commands.add_parser("train", help="train (or --resume) one run",
                                 formatter_class=_HelpFormatter)
-    train.add_argument("env_id", help="environment id: lilac/SawyerReach-v0 (see `lilac envs`), any registered "
-                                      "Gymnasium id with Box spaces (Pendulum-v1), or MODULE:ID")
+    train.add_argument("env_id", help="environment id: lilac/SawyerReach-v0 (see `lilac envs`), any "
+                                      "registered Gymnasium id with Box spaces (Pendulum-v1), or MODULE:ID")
     train.add_argument("--algo", default="lilac", help=f"algorithm: {', '.join(sorted(ALGORITHMS))}")
     train.add_argument("--import", dest="imports", action="append", default=[], metavar="MODULE",
                        help="import MODULE first, e.g. the package that registers ENV_ID (repeatable)")
@@ -66,7 +68,8 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--seed", type=int, default=0, help="random seed")
     train.add_argument("--total-steps", type=int, default=100_000,
                        help="environment steps; the run stops after the episode that reaches it")
-    train.add_argument("--out", type=Path, default=None, help="run folder (default: runs/<env>-<algo>-s<seed>)")
+    train.add_argument("--out", type=Path, default=None,
+                       help="run folder (default: runs/<env>-<algo>-s<seed>)")
     train.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     train.add_argument("--env-kwargs", type=json.loads, default={},
                        help='JSON keyword arguments for the environment, e.g. \'{"rate": 0.2}\'')
@@ -74,6 +77,9 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     train.add_argument("--device", default="cpu", choices=["cpu", "cuda", "auto"],
                        help="where the networks and the replay live (auto: CUDA when there is a GPU)")
+    train.add_argument("--preset", default="default", choices=sorted(PRESETS),
+                       help="default: the recommended configuration; paper: Appendix B and Algorithm 1 as "
+                            "the paper reads (LILAC's switches off). A resumed run keeps its own")
     train.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     train.add_argument("--no-tensorboard", action="store_true", help="write no TensorBoard scalars")
     hyper = train.add_argument_group(
@@ -91,7 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("--title", default=None, help="figure title (default: the environment id)")
 
     evaluate = commands.add_parser(
-        "evaluate", help="play a run's agent on the episodes that come next in its lifetime, learning nothing",
+        "evaluate",
+        help="play a run's agent on the episodes that come next in its lifetime, learning nothing",
         formatter_class=_HelpFormatter,
         description="Restores the run from its last checkpoint (the folder is only read) and plays the "
                     "episodes that follow, acting as in training but with the policy's mean action; "
@@ -102,7 +109,8 @@ def build_parser() -> argparse.ArgumentParser:
                           help="sample the policy's actions instead of taking their mean (LILAC's latent is "
                                "the prior's mean or a sample as the run's --act-latent says, either way)")
     evaluate.add_argument("--out", type=Path, default=None, help="CSV of the episodes (default: none)")
-    evaluate.add_argument("--video", type=Path, default=None, help="GIF of the first --video-episodes episodes")
+    evaluate.add_argument("--video", type=Path, default=None,
+                          help="GIF of the first --video-episodes episodes")
     evaluate.add_argument("--video-episodes", type=int, default=1, help="episodes the video shows")
     evaluate.add_argument("--threads", type=int, default=1, help="torch threads")
 
@@ -110,35 +118,44 @@ def build_parser() -> argparse.ArgumentParser:
                                  formatter_class=_HelpFormatter)
     config.add_argument("env_id", help="environment id, e.g. lilac/SawyerReach-v0 (see `lilac envs`)")
     config.add_argument("--algo", default="lilac", help=f"algorithm: {', '.join(sorted(ALGORITHMS))}")
+    config.add_argument("--preset", default="default", choices=sorted(PRESETS),
+                        help="default: the recommended configuration; paper: Appendix B as the paper reads")
 
     commands.add_parser("envs", help="list the registered lilac environments")
 
     sweep = commands.add_parser(
         "sweep", help="train every cell of an experiment grid (environments x methods x seeds)",
         formatter_class=_HelpFormatter,
-        description="Trains each cell of the grid in FILE as a run folder OUT/<environment>/<method>/s<seed>. "
-                    "Finished cells are skipped, interrupted ones resumed, failing ones recorded in "
-                    "OUT/sweep.json while the others go on: the same command again finishes the grid.")
+        description="Trains each cell of the grid in FILE as a run folder "
+                    "OUT/<environment>/<method>/s<seed>. Finished cells are skipped, interrupted ones "
+                    "resumed, failing ones recorded in OUT/sweep.json while the others go on: the same "
+                    "command again finishes the grid.")
     sweep.add_argument("file", type=Path, help="experiment file (TOML), e.g. experiments/figure4.toml")
     sweep.add_argument("--out", type=Path, required=True, help="folder of the grid's run folders")
     sweep.add_argument("--scale", default=None, help="budget scale named in the file (default: the file's)")
     sweep.add_argument("--jobs", type=int, default=0, help="cells at a time (0: one per core)")
     sweep.add_argument("--backend", default="local", choices=["local", "ray"],
-                       help="local: a pool of processes; ray: one Ray task per cell (pip install 'lilac[ray]')")
+                       help="local: a pool of processes; ray: one Ray task per cell "
+                            "(pip install 'lilac[ray]')")
     sweep.add_argument("--ray-address", default=None,
-                       help="Ray cluster to join ('auto', or HOST:PORT of `ray start --head`); default: a local Ray")
+                       help="Ray cluster to join ('auto', or HOST:PORT of `ray start --head`); "
+                            "default: a local Ray")
     sweep.add_argument("--only", action="append", default=[], metavar="GLOB",
-                       help="only cells whose ENVIRONMENT/METHOD/sSEED matches, e.g. '*/lilac/*' (repeatable)")
+                       help="only cells whose ENVIRONMENT/METHOD/sSEED matches, "
+                            "e.g. '*/lilac/*' (repeatable)")
     sweep.add_argument("--threads", type=int, default=1, help="torch threads per cell")
-    sweep.add_argument("--checkpoint-interval", type=float, default=120.0, help="seconds between a cell's checkpoints")
-    sweep.add_argument("--dry-run", action="store_true", help="print the cells, their state and commands; run nothing")
+    sweep.add_argument("--checkpoint-interval", type=float, default=120.0,
+                       help="seconds between a cell's checkpoints")
+    sweep.add_argument("--dry-run", action="store_true",
+                       help="print the cells, their state and commands; run nothing")
 
     report = commands.add_parser(
         "report", help="statistics and figures of a folder of runs (a sweep's, or any)",
         formatter_class=_HelpFormatter,
-        description="IQM of the final returns with 95%% stratified-bootstrap intervals (rliable), the normalised "
-                    "score (LILAC - SAC) / (oracle - SAC), the probability that LILAC improves on each "
-                    "baseline, and learning curves with interval bands: report.md, report.json and figures.")
+        description="IQM of the final returns with 95%% stratified-bootstrap intervals (rliable), "
+                    "the normalised score (LILAC - SAC) / (oracle - SAC), the probability that LILAC "
+                    "improves on each baseline, and learning curves with interval bands: report.md, "
+                    "report.json and figures.")
     report.add_argument("runs", type=Path, help="folder of run folders, e.g. the --out of `lilac sweep`")
     report.add_argument("--out", type=Path, default=None, help="report folder (default: RUNS/report)")
     report.add_argument("--reps", type=int, default=2000, help="bootstrap resamples")
@@ -165,12 +182,16 @@ def _train(args: argparse.Namespace) -> int:
     from lilac.train import train
 
     algorithm(args.algo)
+    if args.resume and args.preset != "default":
+        raise ValueError(f"--preset {args.preset} chooses a new run's hyperparameters; a resumed run keeps "
+                         f"those it was trained with, so leave --preset out with --resume")
     out = args.out or Path("runs") / f"{args.env_id.replace('/', '_')}-{args.algo}-s{args.seed}"
     spec = RunSpec(env_id=args.env_id, algo=args.algo, seed=args.seed, total_steps=args.total_steps, out=out,
                    env_kwargs=args.env_kwargs, overrides=hyperparameter_overrides(args),
                    checkpoint_interval_s=args.checkpoint_interval, threads=args.threads,
                    progress=not args.no_progress, tensorboard=not args.no_tensorboard,
-                   imports=tuple(args.imports), segment_steps=args.segment_steps, device=args.device)
+                   imports=tuple(args.imports), segment_steps=args.segment_steps, device=args.device,
+                   preset=args.preset)
     folder = train(spec, resume=args.resume)
     print(f"run written to {folder}")
     return 0
@@ -187,8 +208,9 @@ def _plot(args: argparse.Namespace) -> int:
 def _evaluate(args: argparse.Namespace) -> int:
     from lilac.evaluate import EvaluationSpec, evaluate, summary
 
-    rows = evaluate(EvaluationSpec(run=args.run, episodes=args.episodes, stochastic=args.stochastic, out=args.out,
-                                   video=args.video, video_episodes=args.video_episodes, threads=args.threads))
+    rows = evaluate(EvaluationSpec(run=args.run, episodes=args.episodes, stochastic=args.stochastic,
+                                   out=args.out, video=args.video, video_episodes=args.video_episodes,
+                                   threads=args.threads))
     for row in rows:
         print(f"episode {row['episode']} (task {row['task_index']}): return {row['return']:.3f}")
     print(summary(rows))
@@ -205,7 +227,8 @@ def _config(args: argparse.Namespace) -> int:
 
     if args.env_id not in gym.registry:
         raise ValueError(f"unknown environment {args.env_id!r}; lilac environments: {list(ENVIRONMENTS)}")
-    print(json.dumps(dataclasses.asdict(resolve_config(args.env_id, args.algo)), indent=2))
+    print(json.dumps(dataclasses.asdict(resolve_config(args.env_id, args.algo, preset=args.preset)),
+                     indent=2))
     return 0
 
 
@@ -255,7 +278,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"lilac {args.command}: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        advice = {"train": "; resume with --resume", "sweep": "; the same command finishes the grid"}.get(args.command, "")
+        advice = {"train": "; resume with --resume",
+                  "sweep": "; the same command finishes the grid"}.get(args.command, "")
         print(f"lilac {args.command}: interrupted{advice}", file=sys.stderr)
         return 130
     except BrokenPipeError:  # the reader of our output (e.g. `| head`) left early; before OSError, its base

@@ -69,9 +69,10 @@ def validate(spec: EvaluationSpec) -> None:
     """Refuse what cannot be evaluated or written before anything is played."""
     if not _positive_int(spec.episodes):
         raise ValueError(f"episodes must be a positive integer, got {spec.episodes!r}")
-    if spec.video is not None and not (_positive_int(spec.video_episodes) and spec.video_episodes <= spec.episodes):
-        raise ValueError(f"video episodes must be an integer from 1 to the {spec.episodes} episodes evaluated, "
-                         f"got {spec.video_episodes!r}")
+    if spec.video is not None and not (_positive_int(spec.video_episodes)
+                                       and spec.video_episodes <= spec.episodes):
+        raise ValueError(f"video episodes must be an integer from 1 to the {spec.episodes} episodes "
+                         f"evaluated, got {spec.video_episodes!r}")
     _check_output(spec.out, spec.run, "episode table", ".csv")
     _check_output(spec.video, spec.run, "video", ".gif")
 
@@ -89,7 +90,8 @@ def evaluate(spec: EvaluationSpec) -> list[dict[str, Any]]:
             lifetime = env_state(env)
             env.close()
             factory = trainer.spec.env_id if callable(trainer.spec.env_id) else None
-            env = make_env(trainer.config, render_mode="rgb_array", factory=factory, env_kwargs=trainer.spec.env_kwargs)
+            env = make_env(trainer.config, render_mode="rgb_array", factory=factory,
+                           env_kwargs=trainer.spec.env_kwargs)
             env.reset(seed=trainer.config["seed"])
             restore_env_state(env, lifetime)
         agent, obs, info, needs_reset = trainer.agent, trainer.obs, trainer.info, trainer.needs_reset
@@ -97,9 +99,11 @@ def evaluate(spec: EvaluationSpec) -> list[dict[str, Any]]:
             with matmul_precision(trainer.matmul_precision), trainer.on_device():
                 for k in range(spec.episodes):
                     played = play_episode(env, agent, obs, info, needs_reset,
-                                          lambda o: agent.evaluation_action(o, not spec.stochastic), agent.observe,
+                                          lambda o: agent.evaluation_action(o, not spec.stochastic),
+                                          agent.observe,
                                           frames if spec.video and k < spec.video_episodes else None,
-                                          episode=trainer.episode + k + 1, segment_steps=trainer.spec.segment_steps)
+                                          episode=trainer.episode + k + 1,
+                                          segment_steps=trainer.spec.segment_steps)
                     agent.end_evaluation_episode()
                     obs, info, needs_reset = played.obs, played.info, played.needs_reset
                     rows.append({"episode": trainer.episode + k + 1, "task_index": played.task_index,

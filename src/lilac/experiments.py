@@ -1,4 +1,5 @@
-"""Experiment files: a grid of environments × methods × seeds, read from TOML and checked before anything runs.
+"""Experiment files: a grid of environments × methods × seeds, read from TOML and checked before
+anything runs.
 
 A file (see ``experiments/figure4.toml``) has these keys; anything else is refused, naming the key:
 
@@ -11,8 +12,9 @@ A file (see ``experiments/figure4.toml``) has these keys; anything else is refus
   as ``--import``) and ``segment_steps`` (episodes cut from a never-ending environment, as
   ``--segment-steps``) and ``overrides`` (hyperparameters every method takes on this environment, under the
   method's own: network sizes for a cheap task). ``NAME`` is the folder the cells go in.
-- ``[methods.NAME]``: ``algo`` (one of ``lilac train --algo``), ``overrides`` (hyperparameters over the
-  algorithm's defaults and the environment's Appendix B preset), and optionally ``steps`` (per scale,
+- ``[methods.NAME]``: ``algo`` (one of ``lilac train --algo``), ``preset`` (as ``--preset``: ``default`` or
+  ``paper``), ``overrides`` (hyperparameters over the algorithm's defaults, the environment's Appendix B
+  entry and the preset), and optionally ``steps`` (per scale,
   replacing every environment's budget: PPO's on-policy budget) and ``environments`` (the environment names
   it runs on; default all).
 
@@ -31,11 +33,11 @@ from typing import Any
 
 import gymnasium as gym
 
-from lilac.presets import ALGORITHMS, resolve_config
+from lilac.presets import ALGORITHMS, PRESETS, resolve_config
 
 TOP_KEYS = {"description", "seeds", "default_scale", "environments", "methods"}
 ENVIRONMENT_KEYS = {"id", "kwargs", "steps", "imports", "segment_steps", "overrides"}
-METHOD_KEYS = {"algo", "overrides", "steps", "environments"}
+METHOD_KEYS = {"algo", "preset", "overrides", "steps", "environments"}
 #: Folder names of environments and methods: a path component that every shell and filesystem takes.
 NAME_CHARACTERS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_.")
 
@@ -58,6 +60,7 @@ class Cell:
     total_steps: int
     imports: tuple[str, ...] = ()
     segment_steps: int | None = None
+    preset: str = "default"
 
     @property
     def key(self) -> str:
@@ -73,6 +76,8 @@ class Cell:
 
         parts = ["lilac", "train", self.env_id, "--algo", self.algo, "--seed", str(self.seed),
                  "--total-steps", str(self.total_steps), "--out", str(self.folder(root))]
+        if self.preset != "default":
+            parts += ["--preset", self.preset]
         if self.env_kwargs:
             parts += ["--env-kwargs", json.dumps(dict(self.env_kwargs))]
         for module in self.imports:
@@ -99,7 +104,8 @@ class Experiment:
         """Every cell at ``scale`` (the file's default when None), environment by environment."""
         scale = scale or self.default_scale
         if scale not in self.scales:
-            raise ExperimentError(f"unknown scale {scale!r} in {self.path}; the file's scales: {list(self.scales)}")
+            raise ExperimentError(f"unknown scale {scale!r} in {self.path}; the file's scales: "
+                                  f"{list(self.scales)}")
         cells = []
         for env_name, env in self.environments.items():
             for method_name, method in self.methods.items():
@@ -108,7 +114,8 @@ class Experiment:
                 steps = method.get("steps", env["steps"])[scale]
                 cells += [Cell(env_name, method_name, seed, env["id"], env.get("kwargs", {}), method["algo"],
                                cell_overrides(env, method), steps, tuple(env.get("imports", [])),
-                               env.get("segment_steps")) for seed in self.seeds]
+                               env.get("segment_steps"), method.get("preset", "default"))
+                          for seed in self.seeds]
         return cells
 
 
@@ -131,7 +138,8 @@ def _table(value: Any, where: str) -> Mapping[str, Any]:
 
 def _check_name(name: str, where: str) -> None:
     if not name or not set(name) <= NAME_CHARACTERS or name in (".", ".."):
-        raise ExperimentError(f"{where} name {name!r} must be letters, digits, '-', '_' or '.' (it names a folder)")
+        raise ExperimentError(f"{where} name {name!r} must be letters, digits, '-', '_' or '.' "
+                              f"(it names a folder)")
 
 
 def _check_steps(steps: Any, scales: set[str] | None, where: str) -> set[str]:
@@ -142,16 +150,16 @@ def _check_steps(steps: Any, scales: set[str] | None, where: str) -> set[str]:
         if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
             raise ExperimentError(f"{where}.steps.{scale} must be a positive whole number, got {value!r}")
     if scales is not None and set(steps) != scales:
-        raise ExperimentError(f"{where}.steps names the scales {sorted(steps)}, but the file's are {sorted(scales)}: "
-                              f"every budget must give each scale")
+        raise ExperimentError(f"{where}.steps names the scales {sorted(steps)}, but the file's are "
+                              f"{sorted(scales)}: every budget must give each scale")
     return set(steps)
 
 
 def _check_environment(name: str, env: Mapping[str, Any]) -> None:
     where = f"environments.{name}"
     if not isinstance(env.get("id"), str):
-        raise ExperimentError(f"{where}.id must be a registered environment id, e.g. \"lilac/SawyerReach-v0\", "
-                              f"got {env.get('id')!r}")
+        raise ExperimentError(f"{where}.id must be a registered environment id, "
+                              f"e.g. \"lilac/SawyerReach-v0\", got {env.get('id')!r}")
     imports = env.get("imports", [])
     if not isinstance(imports, list) or not all(isinstance(m, str) for m in imports):
         raise ExperimentError(f"{where}.imports must be a list of module names, got {imports!r}")
@@ -162,7 +170,8 @@ def _check_environment(name: str, env: Mapping[str, Any]) -> None:
             raise ExperimentError(f"{where}: cannot import {module!r}: {error}") from None
     if env["id"].rpartition(":")[2] not in gym.registry:
         lilac_ids = sorted(k for k in gym.registry if k.startswith("lilac/"))
-        raise ExperimentError(f"unknown environment {env['id']!r} in {where}.id; lilac environments: {lilac_ids}")
+        raise ExperimentError(f"unknown environment {env['id']!r} in {where}.id; "
+                              f"lilac environments: {lilac_ids}")
     kwargs = dict(_table(env.get("kwargs", {}), f"{where}.kwargs"))
     _table(env.get("overrides", {}), f"{where}.overrides")
     segment = env.get("segment_steps")
@@ -180,13 +189,17 @@ def _check_environment(name: str, env: Mapping[str, Any]) -> None:
                                   f"continuous ones (Box of one dimension)")
 
 
-def _check_method(name: str, method: Mapping[str, Any], environments: Mapping[str, Mapping[str, Any]]) -> None:
+def _check_method(name: str, method: Mapping[str, Any],
+                  environments: Mapping[str, Mapping[str, Any]]) -> None:
     env_ids = {env_name: env["id"] for env_name, env in environments.items()}
     where = f"methods.{name}"
     algo = method.get("algo")
     if not isinstance(algo, str) or algo not in ALGORITHMS:
         raise ExperimentError(f"unknown algorithm {algo!r} in {where}.algo; available: {sorted(ALGORITHMS)}")
     _table(method.get("overrides", {}), f"{where}.overrides")
+    preset = method.get("preset", "default")
+    if preset not in PRESETS:
+        raise ExperimentError(f"unknown preset {preset!r} in {where}.preset; available: {sorted(PRESETS)}")
     runs_on = method.get("environments", list(env_ids))
     if not isinstance(runs_on, list) or not all(isinstance(e, str) for e in runs_on):
         raise ExperimentError(f"{where}.environments must be a list of environment names, got {runs_on!r}")
@@ -195,10 +208,10 @@ def _check_method(name: str, method: Mapping[str, Any], environments: Mapping[st
             raise ExperimentError(f"{where}.environments names {env_name!r}, which is not one of the file's "
                                   f"environments {sorted(env_ids)}")
         try:
-            resolve_config(env_ids[env_name], algo, cell_overrides(environments[env_name], method))
+            resolve_config(env_ids[env_name], algo, cell_overrides(environments[env_name], method), preset)
         except (ValueError, TypeError) as error:
-            raise ExperimentError(f"{where}.overrides (with environments.{env_name}.overrides) on {env_name}: "
-                                  f"{error}") from None
+            raise ExperimentError(f"{where}.overrides (with environments.{env_name}.overrides) "
+                                  f"on {env_name}: {error}") from None
         if ALGORITHMS[algo].oracle:
             environment = environments[env_name]
             try:
@@ -219,7 +232,8 @@ def parse_experiment(data: Mapping[str, Any], path: Path = Path("<experiment>"))
     if (not isinstance(seeds, list) or not seeds
             or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)
             or len(set(seeds)) != len(seeds)):
-        raise ExperimentError(f"seeds must be a non-empty list of distinct non-negative whole numbers, got {seeds!r}")
+        raise ExperimentError(f"seeds must be a non-empty list of distinct non-negative whole numbers, "
+                              f"got {seeds!r}")
     scales: set[str] | None = None
     for name, env in environments.items():
         _check_name(name, "environment")
@@ -240,11 +254,13 @@ def parse_experiment(data: Mapping[str, Any], path: Path = Path("<experiment>"))
         _check_method(name, method, environments)
     default_scale = data.get("default_scale", sorted(scales)[0])
     if not isinstance(default_scale, str) or default_scale not in scales:
-        raise ExperimentError(f"default_scale {default_scale!r} is not one of the file's scales {sorted(scales)}")
+        raise ExperimentError(f"default_scale {default_scale!r} is not one of the file's scales "
+                              f"{sorted(scales)}")
     description = data.get("description", "")
     if not isinstance(description, str):
         raise ExperimentError(f"description must be a string, got {description!r}")
-    return Experiment(path, description, tuple(seeds), default_scale, tuple(sorted(scales)), environments, methods)
+    return Experiment(path, description, tuple(seeds), default_scale, tuple(sorted(scales)), environments,
+                      methods)
 
 
 def load_experiment(path: Path) -> Experiment:

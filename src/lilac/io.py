@@ -30,4 +30,5 @@ def atomic_write_bytes(path: Path, *chunks: bytes | memoryview) -> None:
         with contextlib.suppress(OSError):
             tmp.unlink()
         needed = sum(len(chunk) for chunk in chunks)
-        raise WriteError(error.errno, f"cannot write {path} ({needed:,} bytes): {error.strerror or error}") from None
+        raise WriteError(error.errno,
+                         f"cannot write {path} ({needed:,} bytes): {error.strerror or error}") from None

@@ -13,7 +13,8 @@ from typing import Any
 import numpy as np
 
 #: A fixed colour per algorithm so figures agree with each other.
-COLORS = {"lilac": "tab:purple", "sac": "tab:blue", "oracle": "tab:gray", "slac": "tab:green", "ppo": "tab:orange"}
+COLORS = {"lilac": "tab:purple", "sac": "tab:blue", "oracle": "tab:gray", "slac": "tab:green",
+          "ppo": "tab:orange"}
 
 
 def find_runs(paths: Iterable[Path]) -> list[Path]:
@@ -23,7 +24,8 @@ def find_runs(paths: Iterable[Path]) -> list[Path]:
         path = Path(path)
         if not path.exists():
             raise FileNotFoundError(f"no such run folder: {path}")
-        candidates = [path] if (path / "config.json").exists() else sorted(p.parent for p in path.rglob("config.json"))
+        candidates = ([path] if (path / "config.json").exists()
+                      else sorted(p.parent for p in path.rglob("config.json")))
         runs += [c for c in candidates if (c / "episodes.csv").exists()]
     if not runs:
         raise FileNotFoundError(f"no runs (config.json with episodes.csv) under {[str(p) for p in paths]}")
@@ -74,7 +76,8 @@ def mean_and_spread(curves: list[tuple[np.ndarray, np.ndarray]], points: int = 2
 
 
 def save_figure(fig: Any, output: Path) -> Path:
-    """Write a matplotlib figure as a PNG atomically (a temporary file renamed over ``output``), then close it."""
+    """Write a matplotlib figure as a PNG atomically (a temporary file renamed over ``output``), then
+    close it."""
     import matplotlib.pyplot as plt
 
     output = Path(output)
@@ -104,7 +107,8 @@ def plot_runs(paths: Iterable[Path], output: Path, smooth: int = 10, title: str 
             curves = grouped[env_id][algo]
             grid, mean, spread = mean_and_spread(curves)
             color = COLORS.get(algo)
-            ax.plot(grid, mean, label=f"{algo} ({len(curves)} seed{'s' if len(curves) > 1 else ''})", color=color)
+            ax.plot(grid, mean, label=f"{algo} ({len(curves)} seed{'s' if len(curves) > 1 else ''})",
+                    color=color)
             ax.fill_between(grid, mean - spread, mean + spread, alpha=0.2, color=color)
         # Wrapped to the axes' width: a benchmark's title names its settings and runs long.
         ax.set_title(textwrap.fill(title or env_id, TITLE_WIDTH), fontsize="medium")

@@ -1,7 +1,13 @@
-"""Hyperparameters by environment, from the paper's Appendix B, and the algorithm registry.
+"""Hyperparameters by environment, from the paper's Appendix B, the named presets, and the algorithm registry.
 
 Where Appendix B is silent (learning rates, batch sizes, replay size, updates per step), the
 defaults of each config dataclass hold: SAC's published values (Haarnoja et al., 2018).
+
+A run's hyperparameters resolve in layers: the algorithm's defaults, the environment's Appendix B entry
+(sizes, latent sizes, beta schedules), the named preset, then the run's own overrides. The ``default``
+preset adds nothing: LILAC's defaults are the configuration the project recommends
+(docs/algorithms.md). ``paper`` turns off the switches the recommended LILAC turns on, reproducing
+Appendix B and Algorithm 1 as the paper reads.
 """
 
 from __future__ import annotations
@@ -37,6 +43,13 @@ PAPER_PRESETS: dict[str, dict[str, Any]] = {
 }
 
 
+#: Named presets: per algorithm, the values laid over the environment's Appendix B entry.
+PRESETS: dict[str, dict[str, dict[str, Any]]] = {
+    "default": {},
+    "paper": {"lilac": LILACConfig.PREDATED},
+}
+
+
 @dataclass(frozen=True)
 class Algorithm:
     config: type
@@ -60,15 +73,20 @@ def algorithm(name: str) -> Algorithm:
     return ALGORITHMS[name]
 
 
-def resolve_config(env_id: str, algo: str, overrides: Mapping[str, Any] | None = None) -> Any:
-    """The algorithm's defaults, then the environment's Appendix B preset, then ``overrides``."""
+def resolve_config(env_id: str, algo: str, overrides: Mapping[str, Any] | None = None,
+                   preset: str = "default") -> Any:
+    """The algorithm's defaults, the environment's Appendix B entry, then ``preset``, then ``overrides``."""
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; available: {sorted(PRESETS)}")
     spec = algorithm(algo)
     base = spec.config()
     fields = set(base.__dataclass_fields__)
-    preset = PAPER_PRESETS.get(env_id, {})
-    # A preset serves every algorithm, each taking the fields it has; a field none has is a mistake.
+    appendix_b = PAPER_PRESETS.get(env_id, {})
+    # An entry serves every algorithm, each taking the fields it has; a field none has is a mistake.
     known = set().union(*(a.config.__dataclass_fields__ for a in ALGORITHMS.values()))
-    if set(preset) - known:
-        raise ValueError(f"the preset of {env_id} names hyperparameters no algorithm has: {sorted(set(preset) - known)}")
-    preset = {k: v for k, v in preset.items() if k in fields}
-    return with_overrides(with_overrides(base, preset), dict(overrides or {}))
+    if set(appendix_b) - known:
+        raise ValueError(f"the Appendix B entry of {env_id} names hyperparameters no algorithm has: "
+                         f"{sorted(set(appendix_b) - known)}")
+    appendix_b = {k: v for k, v in appendix_b.items() if k in fields}
+    return with_overrides(with_overrides(with_overrides(base, appendix_b), PRESETS[preset].get(algo, {})),
+                          dict(overrides or {}))

@@ -122,7 +122,8 @@ def current_hyperparameters(run: Run) -> Mapping[str, Any]:
 
     try:
         return with_current_defaults({"env_id": run.env_id, "algo": run.algo, "env_kwargs": run.env_kwargs,
-                                      "seed": run.seed, "hyperparameters": run.hyperparameters})["hyperparameters"]
+                                      "seed": run.seed,
+                                      "hyperparameters": run.hyperparameters})["hyperparameters"]
     except (RunError, ValueError, TypeError):
         return run.hyperparameters
 
@@ -141,13 +142,13 @@ def grouped(runs: Sequence[Run]) -> dict[str, dict[str, list[Run]]]:
     for run in runs:
         group = table.setdefault(run.environment, {}).setdefault(run.method, [])
         if group and configuration(group[0]) != configuration(run):
-            raise ReportError(f"{group[0].folder} and {run.folder} are both {run.environment}/{run.method} but are "
-                              f"configured differently (steps, settings or environment); report them from "
-                              f"separate folders")
+            raise ReportError(f"{group[0].folder} and {run.folder} are both {run.environment}/{run.method} "
+                              f"but are configured differently (steps, settings or environment); report "
+                              f"them from separate folders")
         if any(other.seed == run.seed for other in group):
             twin = next(other for other in group if other.seed == run.seed)
-            raise ReportError(f"{twin.folder} and {run.folder} are both {run.environment}/{run.method} with seed "
-                              f"{run.seed}; report them from separate folders")
+            raise ReportError(f"{twin.folder} and {run.folder} are both {run.environment}/{run.method} "
+                              f"with seed {run.seed}; report them from separate folders")
         group.append(run)
     return {env: {m: sorted(methods[m], key=lambda r: r.seed) for m in method_order(list(methods))}
             for env, methods in table.items()}
@@ -173,7 +174,8 @@ def _rliable() -> tuple[Any, Any]:
     try:
         from rliable import library, metrics
     except ImportError as error:
-        raise ReportError(f"lilac report needs rliable (pip install 'rliable>=1.2' 'pandas<3'): {error}") from None
+        raise ReportError(f"lilac report needs rliable (pip install 'rliable>=1.2' 'pandas<3'): "
+                          f"{error}") from None
     return library, metrics
 
 
@@ -182,8 +184,8 @@ def iqm_interval(scores: np.ndarray, reps: int, seed: int = 0) -> tuple[float, f
     library, metrics = _rliable()
     with seeded_draws(seed):
         point, interval = library.get_interval_estimates(
-            {"x": np.asarray(scores, dtype=float).reshape(-1, 1)}, lambda x: np.array([metrics.aggregate_iqm(x)]),
-            reps=reps)
+            {"x": np.asarray(scores, dtype=float).reshape(-1, 1)},
+            lambda x: np.array([metrics.aggregate_iqm(x)]), reps=reps)
     return float(point["x"][0]), float(interval["x"][0, 0]), float(interval["x"][1, 0])
 
 
@@ -205,7 +207,8 @@ def normalised_score(lilac: np.ndarray, sac: np.ndarray, oracle: np.ndarray, rep
     return float(point["score"][0]), float(interval["score"][0, 0]), float(interval["score"][1, 0])
 
 
-def improvement_probability(x: np.ndarray, y: np.ndarray, reps: int, seed: int = 0) -> tuple[float, float, float]:
+def improvement_probability(x: np.ndarray, y: np.ndarray, reps: int,
+                            seed: int = 0) -> tuple[float, float, float]:
     """P(a run of x ends above a run of y) (ties count half), with its 95% interval."""
     library, metrics = _rliable()
     pair = [np.asarray(x, dtype=float).reshape(-1, 1), np.asarray(y, dtype=float).reshape(-1, 1)]
@@ -282,7 +285,8 @@ def rate_sweep(table: Mapping[str, Mapping[str, list[Run]]]) -> dict[str, float]
         if rate is None:
             return None
         rates[env] = rate
-        tasks.add((run.env_id, json.dumps({k: v for k, v in run.env_kwargs.items() if k != "rate"}, sort_keys=True)))
+        tasks.add((run.env_id, json.dumps({k: v for k, v in run.env_kwargs.items() if k != "rate"},
+                                          sort_keys=True)))
     return rates if len(tasks) == 1 and len(set(rates.values())) >= 2 else None
 
 
@@ -304,9 +308,11 @@ def analyse(table: Mapping[str, Mapping[str, list[Run]]], reps: int) -> dict[str
                 continue
             if sac and oracle:
                 score = normalised_score(finals[method], finals[sac], finals[oracle], reps)
-                entry["normalised_score"][method] = None if score is None else {"point": score[0], "ci": list(score[1:])}
+                entry["normalised_score"][method] = (None if score is None
+                                                     else {"point": score[0], "ci": list(score[1:])})
             entry["improvement"][method] = {
-                other: dict(zip(("point", "low", "high"), improvement_probability(finals[method], finals[other], reps)))
+                other: dict(zip(("point", "low", "high"),
+                                improvement_probability(finals[method], finals[other], reps)))
                 for other in methods if other != method}
         environments[env] = entry
     return environments
@@ -332,7 +338,8 @@ def color(method: str, algo: str) -> str | None:
     return COLORS.get(method, COLORS.get(algo))
 
 
-def plot_learning_curves(table: Mapping[str, Mapping[str, list[Run]]], drawn: Mapping[str, Any], out: Path) -> list[Path]:
+def plot_learning_curves(table: Mapping[str, Mapping[str, list[Run]]], drawn: Mapping[str, Any],
+                         out: Path) -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -419,11 +426,13 @@ def format_interval(point: float, low: float, high: float, digits: int = 2) -> s
 def markdown(root: Path, environments: Mapping[str, Any], unfinished: Sequence[Run], figures: Sequence[Path],
              reps: int) -> str:
     methods = method_order(sorted({m for env in environments.values() for m in env["methods"]}))
-    lilacs = [m for m in methods if any(env["methods"].get(m, {}).get("algo") == "lilac" for env in environments.values())]
+    lilacs = [m for m in methods
+              if any(env["methods"].get(m, {}).get("algo") == "lilac" for env in environments.values())]
     lines = [f"# Report of `{root}`", "",
-             f"Final return: the mean over each run's last {FINAL_FRACTION:.0%} of episodes. Each cell is the IQM across "
-             f"runs with its 95% stratified-bootstrap interval ({reps} resamples, rliable). The score is "
-             f"(LILAC − SAC) / (oracle − SAC) of the mean final returns: 0 is SAC, 1 the oracle.", ""]
+             f"Final return: the mean over each run's last {FINAL_FRACTION:.0%} of episodes. Each cell is "
+             f"the IQM across runs with its 95% stratified-bootstrap interval ({reps} resamples, rliable). "
+             f"The score is (LILAC − SAC) / (oracle − SAC) of the mean final returns: 0 is SAC, 1 the "
+             f"oracle.", ""]
     for figure in figures:
         if figure.suffix == ".png":
             lines += [f"![{figure.stem}]({figure.name})", ""]
@@ -441,12 +450,14 @@ def markdown(root: Path, environments: Mapping[str, Any], unfinished: Sequence[R
         lines.append("| " + " | ".join(cells) + " |")
     for method in lilacs:
         others = [m for m in methods if m != method]
-        lines += ["", f"Probability that a run of {method} ends above a run of each method (95% interval):", "",
+        lines += ["",
+                  f"Probability that a run of {method} ends above a run of each method (95% interval):", "",
                   "| environment | " + " | ".join(others) + " |", "|" + "---|" * (len(others) + 1)]
         for env, entry in environments.items():
             row = entry["improvement"].get(method, {})
             lines.append(f"| {env} | " + " | ".join(
-                format_interval(row[o]["point"], row[o]["low"], row[o]["high"]) if o in row else "" for o in others) + " |")
+                format_interval(row[o]["point"], row[o]["low"], row[o]["high"]) if o in row else ""
+                for o in others) + " |")
     lines += ["", "What each method ran (hyperparameters beyond today's defaults for its environment):", "",
               "| environment | method | algorithm | steps | seeds | settings |", "|---|---|---|---|---|---|"]
     for env, entry in environments.items():
@@ -454,8 +465,9 @@ def markdown(root: Path, environments: Mapping[str, Any], unfinished: Sequence[R
             lines.append(f"| {env} | {method} | {stats['algo']} | {stats['steps']:,} | "
                          f"{', '.join(map(str, stats['seeds']))} | {describe_settings(stats['settings'])} |")
     if unfinished:
-        lines += ["", f"Not counted, still short of their steps: "
-                      f"{', '.join(str(r.folder.relative_to(root)) if r.folder.is_relative_to(root) else str(r.folder) for r in unfinished)}."]
+        folders = (str(r.folder.relative_to(root)) if r.folder.is_relative_to(root) else str(r.folder)
+                   for r in unfinished)
+        lines += ["", f"Not counted, still short of their steps: {', '.join(folders)}."]
     return "\n".join(lines) + "\n"
 
 
@@ -473,9 +485,9 @@ def write_report(root: Path, out: Path, reps: int = 2000) -> Path:
     rates = rate_sweep(table)
     if rates:
         figures += plot_rate_sweep(table, rates, environments, out)
-    document = {"root": str(root), "final_fraction": FINAL_FRACTION, "reps": reps, "environments": environments,
-                "rates": rates, "curves": drawn, "unfinished": [str(r.folder) for r in unfinished],
-                "figures": [f.name for f in figures]}
+    document = {"root": str(root), "final_fraction": FINAL_FRACTION, "reps": reps,
+                "environments": environments, "rates": rates, "curves": drawn,
+                "unfinished": [str(r.folder) for r in unfinished], "figures": [f.name for f in figures]}
     atomic_write_bytes(out / "report.json", (json.dumps(document, indent=2) + "\n").encode())
     atomic_write_bytes(out / "report.md", markdown(root, environments, unfinished, figures, reps).encode())
     return out

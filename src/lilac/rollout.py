@@ -31,8 +31,9 @@ def make_env(config: Mapping[str, Any], render_mode: str | None = None, factory:
         return factory(**kwargs) if factory is not None else gym.make(config["env_id"], **kwargs)
     except (ValueError, TypeError, gym.error.Error) as error:
         if config["oracle"] and "oracle" in str(error):
-            raise RunError(f"--algo oracle needs an environment that takes oracle=True (every lilac/ environment "
-                           f"and lilac.envs.DPMDPWrapper do); {config['env_id']} does not: {error}") from None
+            raise RunError(f"--algo oracle needs an environment that takes oracle=True (every lilac/ "
+                           f"environment and lilac.envs.DPMDPWrapper do); {config['env_id']} does not: "
+                           f"{error}") from None
         raise RunError(f"cannot make {config['env_id']} with {kwargs}: {error}") from None
 
 
@@ -51,7 +52,8 @@ def env_state(env: gym.Env) -> dict[str, Any]:
     """What a checkpoint between episodes keeps of the environment: its lifetime or, for an environment that
     keeps none, the generator its resets draw from."""
     holder = lifetime_holder(env)
-    return holder.lifetime_state() if holder is not None else {"np_random": env.unwrapped.np_random.bit_generator.state}
+    return (holder.lifetime_state() if holder is not None
+            else {"np_random": env.unwrapped.np_random.bit_generator.state})
 
 
 def restore_env_state(env: gym.Env, state: Mapping[str, Any]) -> None:
@@ -68,7 +70,8 @@ def first_reset(env: gym.Env, config: Mapping[str, Any], seed: int) -> tuple[np.
     try:
         return env.reset(seed=seed)
     except ValueError as error:
-        raise RunError(f"{config['env_id']} with {config['env_kwargs']} refused its first task: {error}") from None
+        raise RunError(f"{config['env_id']} with {config['env_kwargs']} refused its first task: "
+                       f"{error}") from None
 
 
 def make_agent(spec: RunSpec, env: gym.Env, hyper: Any) -> Agent:

@@ -25,7 +25,7 @@ import torch
 import lilac
 from lilac.agents.config import to_dict
 from lilac.machine import machine_facts
-from lilac.presets import algorithm, resolve_config
+from lilac.presets import PRESETS, algorithm, resolve_config
 
 
 class RunError(RuntimeError):
@@ -64,6 +64,9 @@ class RunSpec:
     segment_steps: int | None = None
     #: Where the networks and the replay live: "cpu", "cuda" or "auto" (CUDA when there is a GPU).
     device: str = "cpu"
+    #: The named preset under ``overrides`` (``lilac.presets.PRESETS``): "default", or "paper" for Appendix B
+    #: and Algorithm 1 as the paper reads. A resumed run keeps the hyperparameters it was trained with.
+    preset: str = "default"
 
 
 def package_versions() -> dict[str, str]:
@@ -165,6 +168,8 @@ def describe_differences(stored: Mapping[str, Any], given: Mapping[str, Any]) ->
 
 def validate_spec(spec: RunSpec) -> None:
     algorithm(spec.algo)
+    if spec.preset not in PRESETS:
+        raise RunError(f"unknown preset {spec.preset!r}; available: {sorted(PRESETS)}")
     if isinstance(spec.env_id, str):
         import_modules(spec.imports)
         module, _, registered = spec.env_id.rpartition(":")
@@ -172,12 +177,14 @@ def validate_spec(spec: RunSpec) -> None:
             import_modules([module], f"the module of the id {spec.env_id!r}")
         if registered not in gym.registry:
             lilac_ids = sorted(k for k in gym.registry if k.startswith("lilac/"))
-            raise RunError(f"unknown environment {spec.env_id!r}; lilac environments: {lilac_ids}; another package's "
-                           f"needs --import MODULE (the module that registers it) or the id MODULE:ID")
+            raise RunError(f"unknown environment {spec.env_id!r}; lilac environments: {lilac_ids}; "
+                           f"another package's needs --import MODULE (the module that registers it) or "
+                           f"the id MODULE:ID")
     elif not callable(spec.env_id):
-        raise RunError(f"env_id must be a registered environment id or a callable that returns an environment, "
-                       f"got {spec.env_id!r}")
-    if spec.segment_steps is not None and (isinstance(spec.segment_steps, bool) or not isinstance(spec.segment_steps, int)
+        raise RunError(f"env_id must be a registered environment id or a callable that returns an "
+                       f"environment, got {spec.env_id!r}")
+    if spec.segment_steps is not None and (isinstance(spec.segment_steps, bool)
+                                           or not isinstance(spec.segment_steps, int)
                                            or spec.segment_steps <= 0):
         raise RunError(f"segment steps must be a positive integer, got {spec.segment_steps!r}")
     if isinstance(spec.total_steps, bool) or not isinstance(spec.total_steps, int) or spec.total_steps <= 0:
@@ -211,18 +218,19 @@ def check_identity(stored: Mapping[str, Any], spec: RunSpec) -> None:
     missing = [k for k in stored.get("python_objects", []) if k not in spec.env_kwargs]
     if missing:
         raise RunError(f"{spec.out} was made from Python with env_kwargs {missing} that JSON cannot hold "
-                       f"({', '.join(repr(stored['env_kwargs'][k]) for k in missing)}); resume it from Python, "
-                       f"passing the same objects")
+                       f"({', '.join(repr(stored['env_kwargs'][k]) for k in missing)}); "
+                       f"resume it from Python, passing the same objects")
     given = {"env_id": env_name(spec.env_id), "algo": spec.algo, "seed": spec.seed}
     if any(stored[name] != value for name, value in given.items()):
-        raise RunError(f"{spec.out} holds the run of {stored['algo']} on {stored['env_id']} with seed {stored['seed']}, "
-                       f"not {spec.algo} on {spec.env_id} with seed {spec.seed}; pass --algo {stored['algo']} "
-                       f"--seed {stored['seed']} and {stored['env_id']} to resume it")
+        raise RunError(f"{spec.out} holds the run of {stored['algo']} on {stored['env_id']} with seed "
+                       f"{stored['seed']}, not {spec.algo} on {spec.env_id} with seed {spec.seed}; "
+                       f"pass --algo {stored['algo']} --seed {stored['seed']} and {stored['env_id']} "
+                       f"to resume it")
 
 
 def build_config(spec: RunSpec) -> tuple[dict[str, Any], Any]:
     name = env_name(spec.env_id)
-    hyper = resolve_config(name, spec.algo, spec.overrides)
+    hyper = resolve_config(name, spec.algo, spec.overrides, spec.preset)
     env_kwargs, objects = recordable(spec.env_kwargs)
     config = {"env_id": name, "env_kwargs": env_kwargs, "algo": spec.algo, "seed": spec.seed,
               "total_steps": spec.total_steps, "hyperparameters": to_dict(hyper),
@@ -243,5 +251,6 @@ def resolve_device(name: str) -> str:
     if name == "auto":
         return "cuda" if torch.cuda.is_available() else "cpu"
     if name == "cuda" and not torch.cuda.is_available():
-        raise RunError(f"--device cuda, but torch {torch.__version__} sees no CUDA GPU; use --device cpu or auto")
+        raise RunError(f"--device cuda, but torch {torch.__version__} sees no CUDA GPU; "
+                       f"use --device cpu or auto")
     return name

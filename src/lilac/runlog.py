@@ -1,4 +1,5 @@
-"""What a run logs: ``episodes.csv`` (one row per episode, rewound to a checkpoint on resume) and TensorBoard."""
+"""What a run logs: ``episodes.csv`` (one row per episode, rewound to a checkpoint on resume) and
+TensorBoard."""
 
 from __future__ import annotations
 
@@ -45,15 +46,15 @@ class EpisodeLog:
         if offset:
             size = self.offset()
             if size < offset:
-                raise RunError(f"{self.path} holds {size} bytes but the checkpoint follows its first {offset}: "
-                               f"rows it covers are missing; refusing to resume. Restore the file, or move "
-                               f"the run folder aside to start over.")
+                raise RunError(f"{self.path} holds {size} bytes but the checkpoint follows its first "
+                               f"{offset}: rows it covers are missing; refusing to resume. Restore the file, "
+                               f"or move the run folder aside to start over.")
             with open(self.path, "rb") as handle:
                 prefix = handle.read(offset)
             if digest is not None and hashlib.sha256(prefix).hexdigest() != digest:
                 raise RunError(f"{self.path} no longer holds the rows its checkpoint covers (their digest "
-                               f"differs); refusing to resume. Restore the file, or move the run folder aside "
-                               f"to start over.")
+                               f"differs); refusing to resume. Restore the file, or move the run folder "
+                               f"aside to start over.")
         if self.path.exists():
             with open(self.path, "r+b") as handle:
                 handle.truncate(offset)

@@ -112,7 +112,8 @@ def identity_mismatch(cell: Cell, root: Path) -> str | None:
         stored = with_current_defaults(read_config(folder / "config.json"))
         expected, _ = build_config(RunSpec(env_id=cell.env_id, algo=cell.algo, seed=cell.seed,
                                            env_kwargs=dict(cell.env_kwargs), overrides=dict(cell.overrides),
-                                           imports=cell.imports, segment_steps=cell.segment_steps))
+                                           preset=cell.preset, imports=cell.imports,
+                                           segment_steps=cell.segment_steps))
     except (RunError, ValueError, TypeError) as error:
         return str(error)
     if config_fingerprint(stored) == config_fingerprint(expected):
@@ -154,7 +155,8 @@ def output_to(path: Path) -> Iterator[None]:
             os.close(saved[1])
 
 
-def run_cell(cell: Mapping[str, Any], root: str, threads: int = 1, checkpoint_interval_s: float = 120.0) -> dict:
+def run_cell(cell: Mapping[str, Any], root: str, threads: int = 1,
+             checkpoint_interval_s: float = 120.0) -> dict:
     """Train one cell to its steps (resuming it when its folder holds a run); the cell's outcome.
 
     Runs in a worker (a pool process or a Ray task): every error is returned as the cell's, never raised,
@@ -178,8 +180,8 @@ def train_cell(cell: Cell, root: Path, folder: Path, threads: int, checkpoint_in
             return {"state": "done", "steps": steps_logged(folder), "wall_time_s": wall_time_logged(folder)}
         spec = RunSpec(env_id=cell.env_id, algo=cell.algo, seed=cell.seed, total_steps=cell.total_steps,
                        out=folder, env_kwargs=dict(cell.env_kwargs), overrides=dict(cell.overrides),
-                       checkpoint_interval_s=checkpoint_interval_s, threads=threads, progress=False,
-                       imports=tuple(cell.imports), segment_steps=cell.segment_steps)
+                       preset=cell.preset, checkpoint_interval_s=checkpoint_interval_s, threads=threads,
+                       progress=False, imports=tuple(cell.imports), segment_steps=cell.segment_steps)
         try:
             train(spec, resume=(folder / "config.json").exists())
         except (RunError, ValueError, TypeError, OSError) as error:
@@ -289,12 +291,14 @@ def _die_with_parent() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-#: Times a cell is tried again after its worker died (the out-of-memory killer, a kill), as Ray's task retries.
+#: Times a cell is tried again after its worker died (the out-of-memory killer, a kill), as Ray's task
+#: retries.
 WORKER_RETRIES = 2
 
 
 def new_pool(jobs: int) -> ProcessPoolExecutor:
-    return ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=_die_with_parent)
+    return ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"),
+                               initializer=_die_with_parent)
 
 
 def stop_pool(pool: ProcessPoolExecutor) -> None:
@@ -382,7 +386,8 @@ def run_ray(cells: list[Cell], options: SweepOptions, on_result: Callable[[Cell,
         pending = {}
         # Ray schedules the tasks: a cell is submitted, not yet running, until its result says otherwise.
         for cell in cells:
-            pending[task.remote(asdict(cell), str(options.out), options.threads, options.checkpoint_interval_s)] = cell
+            pending[task.remote(asdict(cell), str(options.out), options.threads,
+                                options.checkpoint_interval_s)] = cell
             on_start(cell, "submitted")
         while pending:
             finished, _ = ray.wait(list(pending), num_returns=1)
@@ -429,8 +434,8 @@ def dry_run(cells: list[Cell], root: Path, stream: Any = None) -> None:
         command = cell.command(root) + (" --resume" if status == "partial" else "")
         print(f"{cell.key} [{status}]: {command}", file=stream)
     counts = {s: statuses.count(s) for s in ("done", "partial", "new")}
-    print(f"{len(cells)} cells: {counts['done']} done, {counts['partial']} to resume, {counts['new']} to start",
-          file=stream)
+    print(f"{len(cells)} cells: {counts['done']} done, {counts['partial']} to resume, "
+          f"{counts['new']} to start", file=stream)
 
 
 def sweep(experiment: Experiment, options: SweepOptions, stream: Any = None) -> dict[str, str]:

@@ -98,7 +98,8 @@ def restore_run(folder: Path, scratch: Path, threads: int = 1, factory: EnvFacto
     are copied under ``scratch`` (a resume rewinds the log) and its checkpoint is read in place. A run made
     from Python with a factory or objects JSON cannot hold needs them again (``factory``, ``env_kwargs``)."""
     folder = Path(folder)
-    missing = [name for name in ("config.json", CHECKPOINT_NAME, "episodes.csv") if not (folder / name).is_file()]
+    missing = [name for name in ("config.json", CHECKPOINT_NAME, "episodes.csv")
+               if not (folder / name).is_file()]
     if missing:
         raise RunError(f"{folder} is not a run folder with a checkpoint (missing {', '.join(missing)}); "
                        f"pass a folder written by `lilac train` after its first checkpoint")
@@ -200,7 +201,8 @@ class Trainer:
         except WriteError as error:
             kept = (f"the last checkpoint {path} is intact: free space, then --resume continues from it"
                     if path.exists() else "there is no checkpoint yet: --resume starts the run over")
-            raise RunError(f"{error.strerror}, so episode {self.episode} was not checkpointed; {kept}") from None
+            raise RunError(f"{error.strerror}, so episode {self.episode} was not checkpointed; "
+                           f"{kept}") from None
 
     def on_device(self) -> contextlib.AbstractContextManager:
         """The run's device as torch's default inside the block (nothing to change on the CPU)."""
@@ -208,9 +210,11 @@ class Trainer:
 
     def _restore(self, state: Mapping[str, Any]) -> None:
         try:
-            self.agent.load_state_dict(state["agent"] if self.device == "cpu" else on_device(state["agent"], self.device))
+            self.agent.load_state_dict(state["agent"] if self.device == "cpu"
+                                       else on_device(state["agent"], self.device))
             restore_env_state(self.env, state["env"])
-            self.episode, self.env_steps, self.wall_time = state["episode"], state["env_steps"], state["wall_time"]
+            self.episode, self.env_steps, self.wall_time = (state["episode"], state["env_steps"],
+                                                            state["wall_time"])
             self.obs, self.info, self.needs_reset = state["obs"], state["info"], state["needs_reset"]
             # An environment whose state the checkpoint cannot hold continues from a reset, not mid-stream:
             # one without a lifetime, or an episodic one cut mid-episode by segment_steps (only a never-ending
@@ -234,7 +238,8 @@ class Trainer:
 
     def _play_and_learn(self) -> dict[str, Any]:
         played = play_episode(self.env, self.agent, self.obs, self.info, self.needs_reset, self.agent.act,
-                              self.agent.record, episode=self.episode + 1, segment_steps=self.spec.segment_steps)
+                              self.agent.record, episode=self.episode + 1,
+                              segment_steps=self.spec.segment_steps)
         self.obs, self.info, self.needs_reset = played.obs, played.info, played.needs_reset
         self.episode += 1
         self.env_steps += played.length
@@ -245,10 +250,11 @@ class Trainer:
             bad.append("network parameters")
         if bad:
             raise NonFiniteLossError(
-                f"non-finite {', '.join(bad)} after episode {self.episode}; stopping. The last good checkpoint "
-                f"is kept at {self.out / CHECKPOINT_NAME}")
+                f"non-finite {', '.join(bad)} after episode {self.episode}; stopping. The last good "
+                f"checkpoint is kept at {self.out / CHECKPOINT_NAME}")
         row = {"episode": self.episode, "env_steps": self.env_steps, "return": played.episode_return,
-               "length": played.length, "task_index": played.task_index, **task_columns(played.task), **self.agent.episode_log()}
+               "length": played.length, "task_index": played.task_index, **task_columns(played.task),
+               **self.agent.episode_log()}
         return {"row": row, "metrics": metrics}
 
     def run(self) -> Path:
@@ -269,10 +275,12 @@ class Trainer:
                 self.scalars.log({"episode/return": row["return"], "episode/length": row["length"],
                                   **{f"train/{k}": v for k, v in result["metrics"].items()}}, self.env_steps)
                 bar.update(min(row["length"], self.spec.total_steps - bar.n))
-                bar.set_postfix(ep=row["episode"], ret=f"{row['return']:.2f}", sps=f"{row['length'] / elapsed:.0f}")
+                bar.set_postfix(ep=row["episode"], ret=f"{row['return']:.2f}",
+                                sps=f"{row['length'] / elapsed:.0f}")
                 episodes_this_call += 1
                 done = self.env_steps >= self.spec.total_steps
-                stop = self.spec.stop_after_episodes is not None and episodes_this_call >= self.spec.stop_after_episodes
+                stop = (self.spec.stop_after_episodes is not None
+                        and episodes_this_call >= self.spec.stop_after_episodes)
                 if done or stop or time.monotonic() - last_checkpoint >= self.spec.checkpoint_interval_s:
                     self._checkpoint()
                     last_checkpoint = time.monotonic()

@@ -1,4 +1,5 @@
 import copy
+from types import SimpleNamespace
 
 import gymnasium as gym
 import numpy as np
@@ -6,7 +7,15 @@ import pytest
 import torch
 
 from lilac.agents.distributions import DiagGaussian, product
-from lilac.agents.lilac import EpisodeEncoder, LILACAgent, LILACConfig, transition_rows
+from lilac.agents.lilac import (
+    EncodedEpisodes,
+    EpisodeEncoder,
+    LILACAgent,
+    LILACConfig,
+    RLEpisodes,
+    Windows,
+    transition_rows,
+)
 from lilac.agents.sac import SACAgent, SACConfig, SoftActorCritic
 from lilac.presets import algorithm
 
@@ -64,18 +73,21 @@ def test_agent_stores_termination_not_truncation():
     agent = SACAgent(_space(3), _space(2), SACConfig(hidden=[8], random_steps=0, learning_starts=10_000), 0)
     agent.begin_episode(np.zeros(3), {})
     for t in range(5):
-        agent.record(np.zeros(3), np.zeros(2), 1.0, np.zeros(3), terminated=False, truncated=(t == 4), info={})
+        agent.record(np.zeros(3), np.zeros(2), 1.0, np.zeros(3), terminated=False, truncated=(t == 4),
+                     info={})
     agent.end_episode(1)
     agent.begin_episode(np.zeros(3), {})
     for t in range(3):
-        agent.record(np.zeros(3), np.zeros(2), 1.0, np.zeros(3), terminated=(t == 2), truncated=False, info={})
+        agent.record(np.zeros(3), np.zeros(2), 1.0, np.zeros(3), terminated=(t == 2), truncated=False,
+                     info={})
     agent.end_episode(2)
     assert agent.replay.data["terminated"][:8].tolist() == [0, 0, 0, 0, 0, 0, 0, 1]
 
 
 @pytest.mark.parametrize("standardize", [False, True])
 def test_sac_actor_and_critic_read_raw_or_standardised_observations(standardize):
-    config = SACConfig(hidden=[8], random_steps=0, learning_starts=0, batch_size=16, standardize_obs=standardize)
+    config = SACConfig(hidden=[8], random_steps=0, learning_starts=0, batch_size=16,
+                       standardize_obs=standardize)
     agent = SACAgent(_space(3), _space(2), config, 0)
     rng = np.random.default_rng(0)
     # Centimetres around a far point, in two episodes.
@@ -148,7 +160,8 @@ def test_within_episode_filter_fuses_the_prior_with_the_partial_episode(pool):
     torch.testing.assert_close(agent.z_act, prior.mean)
     rng = np.random.default_rng(0)
     for step in range(1, 6):
-        agent.record(rng.normal(size=3), rng.normal(size=2), float(rng.normal()), rng.normal(size=3), False, False, {})
+        agent.record(rng.normal(size=3), rng.normal(size=2), float(rng.normal()), rng.normal(size=3),
+                     False, False, {})
         seen = step - step % 2               # the latent moves every filter_every transitions
         if seen:
             arrays = {k: torch.as_tensor(v[:seen]) for k, v in agent.recorder.arrays().items()}
@@ -185,7 +198,9 @@ def test_decoder_loss_covers_the_transitions_it_names(decode_context):
     mask = torch.tensor([[1.0] * 5, [1.0] * 3 + [0.0] * 2])
     z = torch.randn(2, 3)
     pick = torch.tensor([0, 6, 7])
-    z_pick = z[pick // 5]
+    batch = SimpleNamespace(mask=mask)
+    rl = RLEpisodes(EncodedEpisodes(batch, transitions, targets, posterior=None, z=z), latents=z,
+                    eligible=torch.ones(2))
 
     def nll(episode, step):
         return agent.decoder.negative_log_likelihood(
@@ -197,7 +212,8 @@ def test_decoder_loss_covers_the_transitions_it_names(decode_context):
         expected = torch.stack([nll(e, t) for e in range(2) for t in range(5) if mask[e, t]]).mean()
     else:
         expected = torch.stack([nll(int(p) // 5, int(p) % 5) for p in pick]).mean()
-    torch.testing.assert_close(agent.decoder_loss(transitions, targets, mask, z, pick, z_pick), expected)
+    step = {"row": pick, "episode": pick // 5}
+    torch.testing.assert_close(agent.decoder_loss(rl, step), expected)
 
 
 #: A small LILAC that only acts (no update before 10,000 steps) unless a test calls update().
@@ -222,13 +238,13 @@ def _lived_agent(episodes: int, steps: int, observe, reward=lambda rng: 0.0, **c
 @pytest.mark.parametrize("train_latent", ["sample", "mean", "prior"])
 def test_rl_latent_is_the_posterior_sample_or_its_mean(train_latent):
     agent = _lived_agent(4, 4, lambda episode, step, rng: rng.normal(size=3), lambda rng: float(rng.normal()),
-                         window_length=2, batch_size=8, train_latent=train_latent)
+                         window_length=2, batch_size=8, train_latent=train_latent, rl_episodes=0)
     latents = []
     for noise_seed in (1, 2):
         # The same agent, windows and transitions; only the reparameterisation noise differs.
         twin = copy.deepcopy(agent)
-        twin.sac.losses = (lambda obs, *a, losses=twin.sac.losses, **k:
-                           latents.append(obs[:, 3:].clone()) or losses(obs, *a, **k))
+        twin.sac.actor_losses = (lambda obs, *a, losses=twin.sac.actor_losses, **k:
+                                 latents.append(obs[:, 3:].clone()) or losses(obs, *a, **k))
         torch.manual_seed(noise_seed)
         twin.update()
     assert torch.allclose(latents[0], latents[1]) == (train_latent != "sample")
@@ -237,7 +253,7 @@ def test_rl_latent_is_the_posterior_sample_or_its_mean(train_latent):
     # The prior's mean is what J_Q and J_pi train on only when it is what the policy acted with.
     for acting in ({"act_latent": "sample"}, {"filter_within_episode": True}):
         with pytest.raises(ValueError, match="train_latent='prior' trains on the prior mean"):
-            LILACConfig(train_latent="prior", **acting)
+            LILACConfig(train_latent="prior", rl_episodes=0, **acting)
 
 
 @pytest.mark.parametrize("config_cls,field", [(LILACConfig, "prior_burn_in"), (LILACConfig, "context_steps"),
@@ -255,8 +271,8 @@ def test_rl_batch_comes_from_the_windows_or_from_uniformly_drawn_episodes(rl_epi
     agent = _lived_agent(30, 4, lambda episode, step, rng: np.array([episode, step, 0.0]),
                          window_length=2, batch_size=64, rl_episodes=rl_episodes)
     seen = []
-    losses = agent.sac.losses
-    agent.sac.losses = lambda obs, *a, **k: seen.append(obs[:, 0].clone()) or losses(obs, *a, **k)
+    losses = agent.sac.actor_losses
+    agent.sac.actor_losses = lambda obs, *a, **k: seen.append(obs[:, 0].clone()) or losses(obs, *a, **k)
     agent.update()
     episodes = set(seen[0].tolist())
     # Two windows of three consecutive episodes hold at most six; 16 uniform draws from 30 reach more.
@@ -277,11 +293,13 @@ def test_actor_and_critic_read_raw_or_standardised_observations(standardize):
     obs = np.full(3, 5.01, np.float32)
     agent.act(obs)
     stats = agent.scales.transitions
-    expected = (torch.as_tensor(obs) - stats.mean[:3]) / stats.std[:3] if standardize else torch.as_tensor(obs)
+    expected = ((torch.as_tensor(obs) - stats.mean[:3]) / stats.std[:3] if standardize
+                else torch.as_tensor(obs))
     torch.testing.assert_close(seen[0], expected)
-    losses = agent.sac.losses
+    losses = agent.sac.actor_losses
     critic_inputs = []
-    agent.sac.losses = lambda obs, *a, **k: critic_inputs.append(obs[:, :3].clone()) or losses(obs, *a, **k)
+    agent.sac.actor_losses = lambda obs, *a, **k: (critic_inputs.append(obs[:, :3].clone())
+                                                   or losses(obs, *a, **k))
     agent.update()
     # Standardised, the stored centimetre-scale observations spread about 1 around 0.
     assert (critic_inputs[0].abs().mean() < 3.0) == standardize
@@ -289,13 +307,16 @@ def test_actor_and_critic_read_raw_or_standardised_observations(standardize):
 
 def test_prior_rl_latent_is_the_prediction_from_the_previous_posterior_means():
     config = LILACConfig(hidden=[16], latent_dim=3, encoder_hidden=[8], decoder_hidden=[8], prior_hidden=8,
-                         train_latent="prior", prior_burn_in=1)
+                         train_latent="prior", prior_burn_in=1, rl_episodes=0)
     agent = LILACAgent(_space(3), _space(2), config, 0)
     windows, span = 2, 4
     torch.manual_seed(0)
     posterior = DiagGaussian(torch.randn(windows * span, 3), torch.randn(windows * span, 3) * 0.1)
     start = (torch.randn(1, windows, 8), torch.randn(1, windows, 8))
-    latents, eligible = agent.rl_latents(posterior, posterior.rsample(), start, windows, span)
+    sampled = Windows(EncodedEpisodes(None, None, None, posterior, posterior.rsample()), windows, span,
+                      burn_in=1)
+    sampled.start = start
+    latents, eligible = agent.window_latents(sampled)
     means = posterior.mean.reshape(windows, span, 3)
     for w in range(windows):
         state = (start[0][:, w:w + 1], start[1][:, w:w + 1])
@@ -325,7 +346,8 @@ TINY = {"sac": dict(hidden=[8], random_steps=0, learning_starts=0, batch_size=4)
         "lilac": dict(hidden=[8], latent_dim=2, encoder_hidden=[4], decoder_hidden=[4], prior_hidden=4,
                       random_steps=0, learning_starts=0, window_length=1, episode_windows=1, batch_size=4),
         "slac": dict(hidden=[8], z1_dim=2, z2_dim=2, encoder_hidden=[4], decoder_hidden=[4], random_steps=0,
-                     learning_starts=0, sequence_length=2, model_batch_size=2, batch_size=4, pretrain_steps=2),
+                     learning_starts=0, sequence_length=2, model_batch_size=2, batch_size=4,
+                     pretrain_steps=2),
         "ppo": dict(hidden=[8], n_steps=6, batch_size=3, n_epochs=1)}
 
 
@@ -356,20 +378,23 @@ def test_j_pred_decodes_each_scored_episode_with_the_prior_prediction_and_reache
                          reward=lambda rng: float(rng.normal()), predict_weight=1.0, window_length=2,
                          prior_burn_in=1)
     batch, span = agent.replay.sample_windows(2, 3, agent.generator, agent.config.context_steps)
-    transitions, targets, posterior, z = agent.encode(batch)
+    windows = Windows(agent.encode(batch), 2, span, burn_in=1)
+    transitions, targets, z = windows.episodes.transitions, windows.episodes.targets, windows.episodes.z
     z_seq = z.reshape(2, span, -1)
     start = (batch.extras["h"].reshape(2, span, -1)[:, 1].unsqueeze(0).contiguous(),
              batch.extras["c"].reshape(2, span, -1)[:, 1].unsqueeze(0).contiguous())
     torch.manual_seed(3)
-    loss = agent.predict_loss(batch, transitions, targets, z_seq, start)
+    loss = agent.prediction_loss(windows)
     # The same by hand: prediction k of a window is for episode k + 1; episodes 2 and 3 are scored.
     torch.manual_seed(3)
     predicted, _ = agent.prior(z_seq[:, :-1], start)
     z_next = DiagGaussian(predicted.mean[:, 1:], predicted.log_std[:, 1:]).rsample()
     rows, steps = transitions.reshape(2, span, -1, transitions.shape[-1]), batch.mask.shape[1]
-    nll = [agent.decoder.negative_log_likelihood(agent.scales.decoder_input(rows[w, e, t]), z_next[w, e - 2],
-                                                 agent.scales.target(targets.reshape(2, span, steps, -1)[w, e, t]))
-           for w in range(2) for e in (2, 3) for t in range(steps) if batch.mask.reshape(2, span, steps)[w, e, t]]
+    nll = [agent.decoder.negative_log_likelihood(
+               agent.scales.decoder_input(rows[w, e, t]), z_next[w, e - 2],
+               agent.scales.target(targets.reshape(2, span, steps, -1)[w, e, t]))
+           for w in range(2) for e in (2, 3) for t in range(steps)
+           if batch.mask.reshape(2, span, steps)[w, e, t]]
     torch.testing.assert_close(loss, torch.stack(nll).mean())
     loss.backward()
     for module in (agent.prior, agent.encoder):

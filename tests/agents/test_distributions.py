@@ -15,7 +15,8 @@ def test_kl_matches_closed_form():
     torch.manual_seed(0)
     q = DiagGaussian(torch.randn(5, 4), torch.randn(5, 4) * 0.5)
     p = DiagGaussian(torch.randn(5, 4), torch.randn(5, 4) * 0.5)
-    expected = torch_kl(Independent(Normal(q.mean, q.log_std.exp()), 1), Independent(Normal(p.mean, p.log_std.exp()), 1))
+    expected = torch_kl(Independent(Normal(q.mean, q.log_std.exp()), 1),
+                        Independent(Normal(p.mean, p.log_std.exp()), 1))
     torch.testing.assert_close(kl_divergence(q, p), expected)
     # One dimension by hand: KL(N(0,1) || N(1, 2^2)) = log 2 + (1 + 1) / 8 - 1/2.
     one = kl_divergence(DiagGaussian(torch.zeros(1), torch.zeros(1)),

@@ -33,13 +33,14 @@ def test_tanh_gaussian_log_prob_is_the_squashed_and_scaled_density():
     mean, log_std = actor.net(obs).chunk(2, dim=-1)
     std = log_std.clamp(-20.0, 2.0).exp()
     pre_tanh = mean + std * torch.randn_like(mean)
-    squashed = TransformedDistribution(Normal(mean, std), [TanhTransform(),
-                                                           AffineTransform(actor.action_bias, actor.action_scale)])
+    squashed = TransformedDistribution(
+        Normal(mean, std), [TanhTransform(), AffineTransform(actor.action_bias, actor.action_scale)])
     torch.testing.assert_close(action, torch.tanh(pre_tanh) * actor.action_scale + actor.action_bias)
     # Compared away from the box's edges, where the reference's inverse of tanh loses precision.
     inside = pre_tanh.abs().max(-1).values < 3.0
     assert inside.sum() > 32
-    torch.testing.assert_close(log_prob[inside], squashed.log_prob(action).sum(-1)[inside], rtol=1e-4, atol=1e-4)
+    torch.testing.assert_close(log_prob[inside], squashed.log_prob(action).sum(-1)[inside],
+                               rtol=1e-4, atol=1e-4)
     assert ((action >= low) & (action <= high)).all()
     deterministic, _ = actor(obs, deterministic=True)
     torch.testing.assert_close(deterministic, torch.tanh(mean) * actor.action_scale + actor.action_bias)

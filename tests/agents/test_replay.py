@@ -6,7 +6,8 @@ from lilac.agents.replay import EpisodeReplay
 
 
 def episode(length, value, obs_dim=2, action_dim=1):
-    return {"obs": np.full((length, obs_dim), value, np.float32), "action": np.full((length, action_dim), value),
+    return {"obs": np.full((length, obs_dim), value, np.float32),
+            "action": np.full((length, action_dim), value),
             "reward": np.full(length, value), "next_obs": np.full((length, obs_dim), value + 0.5),
             "terminated": np.zeros(length)}
 
@@ -30,7 +31,8 @@ def test_windows_are_consecutive_episodes_in_order():
     batch, span = replay.sample_windows(8, 4, generator)
     assert span == 5
     first_rewards = batch.reward[:, 0].reshape(8, span)
-    assert torch.all(first_rewards[:, 1:] - first_rewards[:, :-1] == 1), "episodes within a window are consecutive"
+    assert torch.all(first_rewards[:, 1:] - first_rewards[:, :-1] == 1), \
+        "episodes within a window are consecutive"
 
 
 def test_padding_is_masked():

@@ -273,8 +273,10 @@ def test_model_updates_every_n_gradient_steps_while_sac_updates_every_step():
         losses = agent.update()
         assert torch.isfinite(losses["model_loss"])
         model_changed.append((steps_before % 3 == 0,
-                              not all(torch.equal(a, b) for a, b in zip(model_before, agent.model.parameters()))))
-        actor_changed.append(not all(torch.equal(a, b) for a, b in zip(actor_before, agent.sac.actor.parameters())))
+                              not all(torch.equal(a, b)
+                                      for a, b in zip(model_before, agent.model.parameters()))))
+        actor_changed.append(not all(torch.equal(a, b)
+                                     for a, b in zip(actor_before, agent.sac.actor.parameters())))
     assert all(due == changed for due, changed in model_changed)
     assert sum(due for due, _ in model_changed) == 2
     assert all(actor_changed)
@@ -307,7 +309,8 @@ def test_model_reads_observations_in_the_units_of_the_pretraining_data():
     torch.manual_seed(1)
     plain = unit.filter((obs - agent.model.obs_mean) / agent.model.obs_std, action)
     torch.testing.assert_close(scaled.latent, plain.latent)
-    raw = SLACAgent(_space(2), _space(2), SLACConfig(**{**config.__dict__, "standardize_observations": False}), 0)
+    raw = SLACAgent(_space(2), _space(2),
+                    SLACConfig(**{**config.__dict__, "standardize_observations": False}), 0)
     raw.replay, raw.sampler.replay = agent.replay, agent.replay
     raw.sampler.refresh()
     raw.pretrain()

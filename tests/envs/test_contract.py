@@ -125,7 +125,8 @@ def test_oracle_appends_task(env_id):
 
 
 def test_oracle_noise_is_fixed_per_task_and_leaves_the_lifetime_alone():
-    exact, noisy = make("lilac/PointReach-v0", oracle=True), make("lilac/PointReach-v0", oracle=True, oracle_noise=0.05)
+    exact, noisy = (make("lilac/PointReach-v0", oracle=True),
+                    make("lilac/PointReach-v0", oracle=True, oracle_noise=0.05))
     errors = []
     for episode in range(40):
         seed = 7 if episode == 0 else None
@@ -143,7 +144,8 @@ def test_oracle_noise_is_fixed_per_task_and_leaves_the_lifetime_alone():
     assert 0.035 < errors.std() < 0.065
     assert np.abs(errors[1:] - errors[:-1]).min() > 0  # drawn anew for each task
     noisy.reset(seed=7)
-    np.testing.assert_array_equal(noisy.step(np.zeros(3, np.float32))[0][3:] - exact.reset(seed=7)[0][3:], errors[0])
+    np.testing.assert_array_equal(noisy.step(np.zeros(3, np.float32))[0][3:] - exact.reset(seed=7)[0][3:],
+                                  errors[0])
 
 
 @pytest.mark.parametrize("env_id", ALL_IDS)
@@ -178,7 +180,8 @@ def test_oracle_noise_per_task_entry():
                                              ({"oracle": True, "oracle_noise": float("nan")}, ">= 0"),
                                              ({"oracle": True, "oracle_noise": [0.1, 0.1]}, "list of 3"),
                                              ({"oracle": True, "oracle_noise": "0.1"}, "list of 3"),
-                                             ({"oracle": True, "oracle_noise": [[0.1, 0.1, 0.1]]}, "list of 3")])
+                                             ({"oracle": True, "oracle_noise": [[0.1, 0.1, 0.1]]},
+                                              "list of 3")])
 def test_bad_oracle_noise_is_refused(kwargs, message):
     with pytest.raises(ValueError, match=message):
         make("lilac/PointReach-v0", **kwargs)

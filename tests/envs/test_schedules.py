@@ -68,7 +68,8 @@ def test_markov_jumps_stay_probability_and_reproduction():
     np.testing.assert_allclose(np.bincount(states, minlength=3) / len(states), 1 / 3, atol=0.03)
     again = MarkovJumps(modes, stay_probability=0.9)
     again.reseed(3)
-    assert [again.task(i)["v"] for i in (1, 500, 20000)] == [float(modes[states[i - 1]]["v"]) for i in (1, 500, 20000)]
+    assert [again.task(i)["v"] for i in (1, 500, 20000)] == [float(modes[states[i - 1]]["v"])
+                                                             for i in (1, 500, 20000)]
 
 
 def test_markov_jumps_custom_transition():
@@ -124,7 +125,8 @@ def test_check_rate():
 
 JUMPS_SPEC = {"kind": "markov_jumps", "modes": [{"goal": [0.1, 0.0, 0.2]}, {"goal": [-0.1, 0.0, 0.2]},
                                                  {"goal": [0.0, 0.1, 0.2]}], "stay_probability": 0.7}
-WALK_SPEC = {"kind": "random_walk", "initial": {"goal": [0.0, 0.0, 0.2]}, "step_std": {"goal": [0.02, 0.02, 0.0]},
+WALK_SPEC = {"kind": "random_walk", "initial": {"goal": [0.0, 0.0, 0.2]},
+             "step_std": {"goal": [0.02, 0.02, 0.0]},
              "low": {"goal": [-0.1, -0.1, 0.19]}, "high": {"goal": [0.1, 0.1, 0.21]}}
 
 
@@ -159,26 +161,31 @@ def test_a_spec_in_the_open_world_starts_at_segment_zero():
 
 
 @pytest.mark.parametrize("spec,message", [
-    ({"kind": "walk"}, "schedule kind must be one of ['constant', 'markov_jumps', 'random_walk'], got 'walk'"),
+    ({"kind": "walk"},
+     "schedule kind must be one of ['constant', 'markov_jumps', 'random_walk'], got 'walk'"),
     ({"modes": []}, "got None"),
     ({"kind": ["markov_jumps"]}, "got ['markov_jumps']"),
     ({**JUMPS_SPEC, "stay": 0.5}, "got unknown ['stay']"),
     ({"kind": "random_walk", "initial": {"goal": [0, 0, 0.2]}}, "needs ['step_std', 'low', 'high']"),
-    ({**WALK_SPEC, "initial": [0, 0, 0.2]}, "initial must map task parameter names to values, got [0, 0, 0.2]"),
+    ({**WALK_SPEC, "initial": [0, 0, 0.2]},
+     "initial must map task parameter names to values, got [0, 0, 0.2]"),
     ({"kind": "constant"}, "needs ['values']"),
     ({"kind": "constant", "values": 5}, "values must map task parameter names to values, got 5"),
     ({"kind": "constant", "values": {"goal": {"a": 1}}}, "schedule {'kind': 'constant'"),
     ({"kind": "markov_jumps", "modes": 5}, "modes must be a list of tasks, got 5"),
     ({"kind": "markov_jumps", "modes": "ab"}, "modes must be a list of tasks, got 'ab'"),
-    ({"kind": "markov_jumps", "modes": [[0.1, 0, 0.2], [0, 0, 0.2]]}, "each mode must map task parameter names"),
-    ({"kind": "markov_jumps", "modes": [{"g": [0.0]}, {"g": [1.0]}]}, "must yield the task parameters ['goal']"),
+    ({"kind": "markov_jumps", "modes": [[0.1, 0, 0.2], [0, 0, 0.2]]},
+     "each mode must map task parameter names"),
+    ({"kind": "markov_jumps", "modes": [{"g": [0.0]}, {"g": [1.0]}]},
+     "must yield the task parameters ['goal']"),
     ({**JUMPS_SPEC, "modes": [{"goal": [0.1, 0, 0.2]}, {"goal": [0, 0, float("nan")]}]}, "non-finite 'goal'"),
     ({**WALK_SPEC, "high": {"goal": [0.1, 0.1]}}, "schedule {'kind': 'random_walk'"),
     ({**JUMPS_SPEC, "stay_probability": 1.5}, "stay_probability must lie in [0, 1]"),
     ({**JUMPS_SPEC, "stay_probability": "high"}, "stay_probability must be a number, got 'high'"),
     ({**JUMPS_SPEC, "initial_mode": 1.5}, "initial_mode must be an integer, got 1.5"),
     ({**JUMPS_SPEC, "initial_mode": True}, "initial_mode must be an integer, got True"),
-    ({**JUMPS_SPEC, "transition": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}, "either transition or stay_probability"),
+    ({**JUMPS_SPEC, "transition": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]},
+     "either transition or stay_probability"),
 ])
 def test_a_bad_spec_is_refused_when_the_environment_is_made(spec, message):
     with pytest.raises(ValueError) as error:

@@ -32,13 +32,14 @@ def check_matmul_precision(value: str) -> None:
 
 def check_fields(config: Any, positive: tuple[str, ...] = (), non_negative: tuple[str, ...] = (),
                  unit: tuple[str, ...] = (), widths: tuple[str, ...] = (),
-                 widths_or_empty: tuple[str, ...] = (), choices: Mapping[str, Sequence[str]] | None = None) -> None:
+                 widths_or_empty: tuple[str, ...] = (),
+                 choices: Mapping[str, Sequence[str]] | None = None) -> None:
     """Refuse a field outside its range with a message naming it, its value and what is allowed:
     ``positive`` and ``non_negative`` finite numbers, ``unit`` numbers in [0, 1], ``widths`` non-empty
-    lists of positive layer widths (``widths_or_empty`` may also be [], no hidden layer), ``choices`` one of the
-    values listed for the field. Every field
-    declared ``int`` must hold a whole number: a float count (``prior_burn_in=1.0`` from Python or a
-    hand-edited config) would otherwise pass here and fail only at the first update that slices by it."""
+    lists of positive layer widths (``widths_or_empty`` may also be [], no hidden layer), ``choices`` one
+    of the values listed for the field. Every field declared ``int`` must hold a whole number: a float
+    count (``prior_burn_in=1.0`` from Python or a hand-edited config) would otherwise pass here and fail
+    only at the first update that slices by it."""
     for name, kind in field_types(type(config)).items():
         value = getattr(config, name)
         if kind is int and (not isinstance(value, int) or isinstance(value, bool)):
@@ -53,7 +54,8 @@ def check_fields(config: Any, positive: tuple[str, ...] = (), non_negative: tupl
     rules = [(positive, lambda v: number(v) and v > 0, "a positive number"),
              (non_negative, lambda v: number(v) and v >= 0, "a non-negative number"),
              (unit, lambda v: number(v) and 0 <= v <= 1, "a number between 0 and 1"),
-             (widths, lambda v: layer_widths(v) and len(v) > 0, "a non-empty list of positive widths, e.g. [256, 256]"),
+             (widths, lambda v: layer_widths(v) and len(v) > 0,
+              "a non-empty list of positive widths, e.g. [256, 256]"),
              (widths_or_empty, layer_widths, "a list of positive widths, e.g. [64], or [] for none")]
     for names, allowed, description in rules:
         for name in names:

@@ -14,4 +14,5 @@ def random_draw(sample: Callable[..., torch.Tensor], *args: Any, generator: torc
                 **kwargs: Any) -> torch.Tensor:
     """``sample(*args, generator=generator)`` drawn on the generator's device, then moved to the default
     device (a no-op on the CPU)."""
-    return sample(*args, generator=generator, device=generator.device, **kwargs).to(torch.get_default_device())
+    return sample(*args, generator=generator, device=generator.device,
+                  **kwargs).to(torch.get_default_device())

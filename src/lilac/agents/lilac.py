@@ -11,67 +11,54 @@
             encoder <- J_dec + beta2 J_KL + beta1 J_Q
             decoder <- J_dec;   prior <- J_KL
 
-Parts and the choices where the paper is silent:
+Parts, and the choices where the paper is silent:
 
-- Inference network q_phi(z | tau): an MLP over each transition (s, a, r, s'), averaged over the
-  episode's valid steps (a masked mean, so any length works, e.g. a killed run's partial
-  episode), then a head to a diagonal Gaussian: linear by default, an MLP with
-  ``encoder_pool_hidden`` (a DeepSets encoder, strictly more expressive: inferring a reaching goal
-  from (s, r) pairs is a trilateration whose coefficients are episode means, which a linear map of
-  mean features fits only in part; docs/experiments.md gives the measurements and why the default stays
-  linear). The mean makes the posterior invariant to the order of transitions, which suits a task
-  that is fixed within an episode, and lets an update encode ``context_steps`` transitions drawn
-  from each episode rather than all of them. ``encoder_pool="attention"`` keeps both properties
-  with a softmax-weighted mean, the weights a learned score of each transition's features.
-- Decoder: an MLP over (s, a, z) predicting s' - s and r, a Gaussian whose scale is each output's
-  running spread; J_dec is its negative log-likelihood per transition, on the same ``batch_size``
-  transitions as J_Q and J_pi, or with ``decode_context`` on every context transition of every
-  sampled episode (each episode's reconstruction term estimated from ``context_steps`` of its
-  transitions rather than the two or three of it that a SAC batch holds; the decoder is small
-  beside a critic, so this costs little). The encoder's and decoder's inputs are standardised by running
-  statistics (``TransitionScales``).
-- Prior: an LSTM over the sequence of episode latents with a linear head to a diagonal Gaussian.
-  J_KL = KL(q(z^i | tau^i) || p(z^i | z^{i-1}, h_{i-1})) with z^{i-1} a sample of the previous
-  episode's posterior (treated as data: no gradient into the encoder through the prior's input).
-  It trains on windows of consecutive episodes by truncated backpropagation, each window starting
-  from the LSTM state stored with its first episode when the agent acted in it, so the cost of an
-  update does not grow with the number of episodes lived. With ``prior_burn_in`` B, a window is B
-  episodes longer and only its last ``window_length`` predictions are scored: the stored state was
-  computed by older weights from older posteriors, and a prior trained only from such states
-  predicts well from them and poorly from the state it carries while acting (measured in
-  docs/experiments.md); B steps of the current LSTM rewrite the state first (R2D2's burn-in). J_dec and J_KL
-  are both per transition (the KL of an episode divided by its length), keeping the ELBO's
-  relative weighting and the scale of J_Q.
-- beta1 weighs the critic's gradient into the encoder, beta2 the KL's gradient into the encoder
-  (our reading of Appendix B; the prior always gets J_KL at weight 1). Both are schedules over
-  gradient steps.
-- RL inputs: J_Q and J_pi read a sample of each transition's episode posterior (Algorithm 1), or
-  with ``train_latent="mean"`` its mean, the same noiseless kind of latent the policy acts with.
-  With ``train_latent="prior"`` they read what the policy acted with: the prior's mean for the
-  episode, from the window's LSTM run on the previous episodes' posterior means (as when acting),
-  for transitions of the episodes after the window's burn-in and first one. A posterior of the
-  episode itself can carry hindsight (where this episode's hand went, not only where the goal was),
-  which a critic can fit returns with and which the policy never has while acting; the prior's
-  latent is formed before the episode. The latent is data to J_Q, so beta1 has no effect then.
-- Two options, off by default, from the Sawyer ablations (docs/experiments.md): ``standardize_obs`` (SAC's option) gives the
-  actor and critic observations in units of their running spread (the state then weighs like the
-  latent in the networks' first layer), and ``rl_episodes`` N draws J_Q's, J_pi's and J_dec's batch
-  from N episodes drawn uniformly from the replay instead of from the windows.
-- Acting: the policy sees the prior's mean for the coming episode (``act_latent="mean"``; or a
-  sample), the LSTM carried forward one step per episode with the previous posterior's mean.
-- Extension (the paper's Section 6 suggestion): with ``filter_within_episode``, every
-  ``filter_every`` steps the partial episode is encoded and fused with the prior (a product of
-  Gaussians, as in Bayesian filtering) to update z during the episode. It is a heuristic fusion:
-  q(z | tau) was trained towards the prior already, so the product counts the prior twice, and a
-  pooled posterior's spread does not shrink with the steps seen.
-- The Open World's segments end without termination, so a segment's last transition bootstraps
-  V(s', z) with its own episode's z although s' starts the next segment: one transition in 100, a bias
-  the paper does not address either.
+- Inference network q_phi(z | tau): an MLP over each standardised transition (s, a, r, s'), pooled over
+  the episode's valid steps by a masked (by default attention-weighted) mean, then a linear head to a
+  diagonal Gaussian. The pool ignores
+  the order of transitions (the task is fixed within an episode) and takes any number of them, so an
+  update encodes ``context_steps`` transitions drawn from each episode.
+- Decoder: an MLP over (s, a, z) to a unit-variance Gaussian over the standardised (s' - s, r). J_dec and
+  J_KL are per transition (an episode's KL divided by its length), which keeps the ELBO's weighting and
+  J_Q's scale.
+- Prior: an LSTM over episode latents, fed each previous episode's posterior sample as data, trained on
+  windows of consecutive episodes by truncated backpropagation from the LSTM state stored with each
+  window's first episode when the agent acted in it, so an update's cost does not grow with the lifetime.
+- beta1 weighs J_Q's gradient into the encoder, beta2 J_KL's (our reading of Appendix B; the prior always
+  takes J_KL at weight 1); both are schedules over gradient steps.
+- Acting: the policy reads the prior's mean for the coming episode, the LSTM carried forward one step per
+  episode with the previous posterior's mean.
+- The Open World's segments end without termination, so a segment's last transition bootstraps V(s', z)
+  with its own episode's z although s' starts the next segment (one transition in 100; the paper is silent).
+
+The recommended configuration, the defaults, turns on four switches (``--preset paper`` turns them off;
+docs/algorithms.md and docs/experiments.md have what each does to the returns):
+
+- ``standardize_obs``: the actor and critic read s in units of its running spread, the latent's scale.
+- ``rl_episodes`` N: J_Q's, J_pi's and J_dec's batch comes from N episodes drawn uniformly from the
+  replay, not from the windows' consecutive (hence alike) episodes.
+- ``encoder_pool="attention"``: a softmax of a learned score per transition weighs the pool, so an
+  episode's few telling transitions can outweigh the rest.
+- ``train_latent="mean"``: J_Q and J_pi read the posterior's mean, the noiseless kind of latent the policy
+  acts with (Algorithm 1: a sample; or ``"prior"``, the prior mean the policy acted with, no hindsight).
+
+Options off by default:
+
+- ``encoder_pool_hidden``: an MLP head after the pool (a DeepSets encoder).
+- ``act_latent="sample"``: the policy acts with a sample of the prior rather than its mean.
+- ``prior_burn_in`` B: each window runs the current LSTM over B more episodes before its scored ones, so
+  the stored state (older weights, older posteriors) is rewritten first (R2D2's burn-in).
+- ``decode_context``: J_dec scores every context transition of the RL episodes, not the SAC batch's.
+- ``predict_weight``: J_pred, the decoder scoring each episode with the prior's prediction from the one
+  before.
+- ``filter_within_episode``: every ``filter_every`` steps the partial episode's posterior is fused with the
+  prior (a product of Gaussians, a heuristic: q was trained towards the prior, so the prior counts twice).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -95,12 +82,19 @@ ENCODER_POOL_CHOICES = ("mean", "attention")
 
 @dataclass
 class LILACConfig(SACConfig):
-    """LILAC hyperparameters: SAC's, plus the latent variable model's."""
+    """LILAC hyperparameters: SAC's, plus the latent variable model's. The defaults are the configuration the
+    project recommends; ``--preset paper`` turns its four switches back to Algorithm 1's (``PREDATED``)."""
 
-    latent_dim: int = hp(8, "size of the task latent z (Appendix B: 8 for Sawyer and Open World, 40 otherwise)")
+    standardize_obs: bool = hp(True, "actor and critic read observations in units of the running mean and "
+                                     "spread of those lived so far (Algorithm 1: false)")
+    latent_dim: int = hp(8, "size of the task latent z (Appendix B: 8 for Sawyer and Open World, 40 "
+                            "otherwise)")
     encoder_hidden: list = hp([64, 64], "hidden widths of the per-transition inference network")
-    encoder_pool: str = hp("mean", "how the inference network pools transition features over time: 'mean', or 'attention' (a softmax of a learned score per transition)")
-    encoder_pool_hidden: list = hp([], "hidden widths of the inference head after the pooling over time ([]: linear)")
+    encoder_pool: str = hp("attention", "how the inference network pools transition features over time: "
+                                        "'mean' (Algorithm 1), or 'attention' (a softmax of a learned score "
+                                        "per transition)")
+    encoder_pool_hidden: list = hp([], "hidden widths of the inference head after the pooling over time "
+                                       "([]: linear)")
     decoder_hidden: list = hp([64, 64], "hidden widths of the decoder")
     prior_hidden: int = hp(128, "LSTM width of the prior")
     lr_encoder: float = hp(3e-4, "inference network learning rate")
@@ -108,37 +102,50 @@ class LILACConfig(SACConfig):
     lr_prior: float = hp(3e-4, "prior LSTM learning rate")
     episode_windows: int = hp(4, "windows of consecutive episodes sampled per gradient step")
     window_length: int = hp(4, "episodes per window whose prior predictions J_KL scores")
-    prior_burn_in: int = hp(0, "episodes the prior runs over before a window's scored ones, refreshing the stored LSTM state")
+    prior_burn_in: int = hp(0, "episodes the prior runs over before a window's scored ones, refreshing the "
+                               "stored LSTM state")
     context_steps: int = hp(32, "transitions drawn from each sampled episode for the inference network")
-    decode_context: bool = hp(False, "J_dec on every context transition of the sampled episodes, not the SAC batch's")
-    predict_weight: float = hp(0.0, "weight of J_pred: the decoder scores each scored episode's context transitions with a sample of the prior's prediction from the previous posterior (0: off, Algorithm 1)")
-    rl_episodes: int = hp(0, "episodes drawn uniformly from the replay for J_Q, J_pi and J_dec (0: the windows' episodes, Algorithm 1's)")
+    decode_context: bool = hp(False, "J_dec on every context transition of the sampled episodes, not the SAC "
+                                     "batch's")
+    predict_weight: float = hp(0.0, "weight of J_pred: the decoder scores each scored episode's context "
+                                    "transitions with a sample of the prior's prediction from the previous "
+                                    "posterior (0: off, Algorithm 1)")
+    rl_episodes: int = hp(64, "episodes drawn uniformly from the replay for J_Q, J_pi and J_dec (0: the "
+                              "windows' episodes, Algorithm 1's)")
     beta1: str = hp("step:10000:0:1", "weight of J_Q's gradient into the encoder, by gradient step")
     beta2: str = hp("ramp:10000:0:1e-6:1", "weight of J_KL's gradient into the encoder, by gradient step")
     act_latent: str = hp("mean", "latent the policy acts with: the prior's 'mean' or a 'sample'")
-    train_latent: str = hp("sample", "latent J_Q and J_pi train with: a 'sample' of q(z|tau) (Algorithm 1), its 'mean', or the 'prior' mean the policy acted with")
-    filter_within_episode: bool = hp(False, "fuse the prior with the partial episode's posterior while acting")
+    train_latent: str = hp("mean", "latent J_Q and J_pi train with: a 'sample' of q(z|tau) (Algorithm 1), "
+                                   "its 'mean', or the 'prior' mean the policy acted with "
+                                   "(needs rl_episodes 0)")
+    filter_within_episode: bool = hp(False, "fuse the prior with the partial episode's posterior while "
+                                            "acting")
     filter_every: int = hp(10, "steps between within-episode latent updates")
 
     #: Earlier names of fields, which runs written under them are read with (``lilac.train``).
     RENAMED: ClassVar[dict[str, str]] = {"standardize_rl_obs": "standardize_obs"}
+    #: Algorithm 1's values of the switches the defaults turn on: what a run made before a field existed
+    #: did (see ``lilac.runconfig.with_current_defaults``), and what ``--preset paper`` sets.
+    PREDATED: ClassVar[dict[str, Any]] = {"standardize_obs": False, "rl_episodes": 0, "encoder_pool": "mean",
+                                          "train_latent": "sample"}
 
     def __post_init__(self):
         super().__post_init__()
         check_fields(self, choices={"act_latent": ACT_LATENT_CHOICES, "train_latent": TRAIN_LATENT_CHOICES,
                                     "encoder_pool": ENCODER_POOL_CHOICES},
-                     positive=("latent_dim", "prior_hidden", "episode_windows", "window_length", "filter_every",
-                               "context_steps", "lr_encoder", "lr_decoder", "lr_prior"),
-                     non_negative=("prior_burn_in", "rl_episodes", "predict_weight"), widths=("encoder_hidden",),
-                     widths_or_empty=("encoder_pool_hidden", "decoder_hidden"))
+                     positive=("latent_dim", "prior_hidden", "episode_windows", "window_length",
+                               "filter_every", "context_steps", "lr_encoder", "lr_decoder", "lr_prior"),
+                     non_negative=("prior_burn_in", "rl_episodes", "predict_weight"),
+                     widths=("encoder_hidden",), widths_or_empty=("encoder_pool_hidden", "decoder_hidden"))
         if self.rl_episodes and self.train_latent == "prior":
-            raise ValueError("train_latent='prior' needs the windows' prior predictions, so rl_episodes must be 0")
+            raise ValueError("train_latent='prior' needs the windows' prior predictions, so rl_episodes "
+                             "must be 0")
         # 'prior' trains on the prior's mean because that is what the policy acted with; a sampled or
         # filtered acting latent would make J_Q and J_pi train on a latent the policy never saw.
         if self.train_latent == "prior" and (self.act_latent != "mean" or self.filter_within_episode):
-            raise ValueError("train_latent='prior' trains on the prior mean the policy acted with, so it needs "
-                             f"act_latent='mean' (got {self.act_latent!r}) and filter_within_episode=False "
-                             f"(got {self.filter_within_episode!r})")
+            raise ValueError("train_latent='prior' trains on the prior mean the policy acted with, so it "
+                             f"needs act_latent='mean' (got {self.act_latent!r}) and "
+                             f"filter_within_episode=False (got {self.filter_within_episode!r})")
         WeightSchedule(self.beta1), WeightSchedule(self.beta2)
 
 
@@ -160,7 +167,8 @@ class EpisodeEncoder(nn.Module):
         self.features = nn.Sequential(mlp(transition_dim, hidden[:-1], hidden[-1]), nn.ReLU())
         self.score = nn.Linear(hidden[-1], 1) if pool == "attention" else None
         # A bare Linear when there is no hidden layer keeps the parameter names of earlier checkpoints.
-        self.head = mlp(hidden[-1], pool_hidden, 2 * latent_dim) if pool_hidden else nn.Linear(hidden[-1], 2 * latent_dim)
+        self.head = (mlp(hidden[-1], pool_hidden, 2 * latent_dim) if pool_hidden
+                     else nn.Linear(hidden[-1], 2 * latent_dim))
 
     def transition_features(self, transitions: torch.Tensor) -> torch.Tensor:
         return self.features(transitions)
@@ -221,7 +229,8 @@ class Decoder(nn.Module):
         """The predicted mean of the standardised (s' - s, r) given the standardised (s, a) and z."""
         return self.net(torch.cat([inputs, z], dim=-1))
 
-    def negative_log_likelihood(self, inputs: torch.Tensor, z: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    def negative_log_likelihood(self, inputs: torch.Tensor, z: torch.Tensor,
+                                target: torch.Tensor) -> torch.Tensor:
         """Per transition, up to a constant: -log p(target | inputs; z), with ``target`` standardised."""
         return 0.5 * (self(inputs, z) - target).pow(2).sum(-1)
 
@@ -291,6 +300,55 @@ class LatentPrior(nn.Module):
         return DiagGaussian.from_params(self.head(out)), state
 
 
+@dataclass
+class EncodedEpisodes:
+    """Sampled episodes' context transitions and what the inference network makes of each episode."""
+
+    batch: EpisodeBatch
+    transitions: torch.Tensor    # (s, a, r, s') rows, (episodes, steps, .)
+    targets: torch.Tensor        # the decoder's (s' - s, r) rows
+    posterior: DiagGaussian      # q(z | tau), one per episode
+    z: torch.Tensor              # a sample of it, one per episode
+
+
+@dataclass
+class Windows:
+    """``count`` windows of ``span`` consecutive episodes, ordered (window, position): the episode before the
+    window, ``burn_in`` episodes the prior runs over unscored, then the scored ones."""
+
+    episodes: EncodedEpisodes
+    count: int
+    span: int
+    burn_in: int
+
+    @cached_property
+    def start(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The prior's LSTM state stored with each window's second episode when the agent acted in it."""
+        return tuple(self.per_window(self.episodes.batch.extras[name])[:, 1].unsqueeze(0).contiguous()
+                     for name in ("h", "c"))
+
+    def per_window(self, rows: torch.Tensor) -> torch.Tensor:
+        """(count * span, ...) rows as (count, span, ...)."""
+        return rows.reshape(self.count, self.span, *rows.shape[1:])
+
+    def scored(self, rows: torch.Tensor) -> torch.Tensor:
+        """The scored episodes' rows, (count, scored, ...)."""
+        return self.per_window(rows)[:, self.burn_in + 1:]
+
+    def scored_predictions(self, prior: DiagGaussian) -> DiagGaussian:
+        """Of the prior's predictions for positions 1 .. span - 1, those for the scored episodes."""
+        return DiagGaussian(prior.mean[:, self.burn_in:], prior.log_std[:, self.burn_in:])
+
+
+@dataclass
+class RLEpisodes:
+    """The episodes J_dec, J_Q and J_pi draw their batch from, with the latent J_Q and J_pi read for each."""
+
+    episodes: EncodedEpisodes
+    latents: torch.Tensor
+    eligible: torch.Tensor       # 1 for the episodes the batch may draw from
+
+
 class LILACAgent(OffPolicyAgent):
     """LILAC in the lifelong loop; see the module docstring for the algorithm."""
 
@@ -322,6 +380,16 @@ class LILACAgent(OffPolicyAgent):
         self.episode_state: tuple[torch.Tensor, torch.Tensor] | None = None
         self.z_act = torch.zeros(1, latent)
         self.episode_pool = RunningPool()
+        # The options, resolved once: where the RL batch comes from, what J_dec scores, which extra terms
+        # join.
+        self.rl_episodes = self.uniform_episodes if config.rl_episodes else self.window_episodes
+        self.posterior_latents = (self.posterior_means if config.train_latent == "mean"
+                                  else self.posterior_samples)
+        self.window_latents = (self.acted_latents if config.train_latent == "prior"
+                               else lambda windows: self.posterior_latents(windows.episodes))
+        self.decoder_loss = self.context_decoder_loss if config.decode_context else self.batch_decoder_loss
+        self.extra_objectives = ({"predict_loss": (config.predict_weight, self.prediction_loss)}
+                                 if config.predict_weight else {})
 
     # -- acting --------------------------------------------------------------------------------
     def begin_episode(self, obs: np.ndarray, info: dict[str, Any]) -> None:
@@ -390,7 +458,8 @@ class LILACAgent(OffPolicyAgent):
     def infer_episode(self, update_scales: bool = False) -> DiagGaussian:
         """q(z | tau) of the episode just played; its mean feeds the prior of the next episode."""
         arrays = {k: torch.as_tensor(v) for k, v in self.recorder.arrays().items()}
-        transitions, targets = transition_rows(arrays["obs"], arrays["action"], arrays["reward"], arrays["next_obs"])
+        transitions, targets = transition_rows(arrays["obs"], arrays["action"], arrays["reward"],
+                                               arrays["next_obs"])
         if update_scales:
             self.scales.update(transitions, targets)
         with torch.no_grad():
@@ -400,76 +469,57 @@ class LILACAgent(OffPolicyAgent):
         return posterior
 
     def update(self) -> dict[str, torch.Tensor]:
-        config = self.config
+        """One gradient step of Algorithm 1's inner loop, every loss from one forward pass."""
         beta1, beta2 = self.beta1(self.gradient_steps), self.beta2(self.gradient_steps)
-        burn_in = config.prior_burn_in
-        batch, span = self.replay.sample_windows(config.episode_windows, burn_in + config.window_length,
-                                                 self.generator, config.context_steps)
-        transitions, targets, posterior, z = self.encode(batch)      # z: (windows * span, latent)
-
-        # J_KL over each window: the prior starts from the LSTM state stored with the window's second
-        # episode when the agent acted in it, is fed each previous episode's posterior sample, and is
-        # scored after its first ``burn_in`` predictions, by which time the stored state (computed by
-        # older weights from older posteriors) has been rewritten by the current ones.
-        windows = config.episode_windows
-        z_seq = z.reshape(windows, span, -1)
-        start = (batch.extras["h"].reshape(windows, span, -1)[:, 1].unsqueeze(0).contiguous(),
-                 batch.extras["c"].reshape(windows, span, -1)[:, 1].unsqueeze(0).contiguous())
-        prior, _ = self.prior(z_seq[:, :-1].detach(), start)
-        prior = DiagGaussian(prior.mean[:, burn_in:], prior.log_std[:, burn_in:])
-        q_window = DiagGaussian(*(scale_gradient(t.reshape(windows, span, -1)[:, burn_in + 1:], beta2)
-                                  for t in (posterior.mean, posterior.log_std)))
-        lengths = batch.lengths.reshape(windows, span)[:, burn_in + 1:]
-        kl_loss = (kl_divergence(q_window, prior) / lengths).mean()
-        predict_loss = self.predict_loss(batch, transitions, targets, z_seq, start) if config.predict_weight else None
-
-        # One batch of transitions from those episodes, each with its episode's z, serves J_dec,
-        # J_Q and J_pi: the decoder then costs as much as a critic, whatever the episode count.
-        # With ``rl_episodes`` that batch comes from episodes drawn uniformly from the whole replay
-        # instead: a window's consecutive episodes are alike (the task drifts slowly), so the
-        # windows' 20 episodes are a narrow slice of the replay for a critic to learn from.
-        if config.rl_episodes:
-            positions = random_draw(torch.randint, self.replay.num_episodes, (config.rl_episodes,), generator=self.generator)
-            rl_batch = self.replay.gather_episodes(positions.tolist(), config.context_steps, self.generator)
-            rl_transitions, rl_targets, rl_posterior, rl_z = self.encode(rl_batch)
-            rl_latents = rl_z if config.train_latent == "sample" else rl_posterior.mean
-            eligible = torch.ones(config.rl_episodes)
-        else:
-            rl_batch, rl_transitions, rl_targets, rl_z = batch, transitions, targets, z
-            rl_latents, eligible = self.rl_latents(posterior, z, start, windows, span)
-        mask = (rl_batch.mask * eligible.unsqueeze(1)).reshape(-1)
-        # Drawn on the generator's device (multinomial takes its device from the weights).
-        pick = torch.multinomial(mask.to(self.generator.device), config.batch_size, replacement=True,
-                                 generator=self.generator).to(mask.device)
-        step = {name: getattr(rl_batch, name).reshape(mask.shape[0], -1)[pick]
-                for name in ("obs", "action", "next_obs")}
-        step.update({name: getattr(rl_batch, name).reshape(-1)[pick] for name in ("reward", "terminated")})
-        # Each transition's episode's latent; the decoder always reads the sample (the ELBO's).
-        episode_of_pick = pick // rl_batch.mask.shape[1]
-        z_pick = rl_z[episode_of_pick]
-        z_rl = rl_latents[episode_of_pick]
-        decoder_loss = self.decoder_loss(rl_transitions, rl_targets, rl_batch.mask, rl_z, pick, z_pick)
-        z_fixed = z_rl.detach()
-        obs, next_obs = self.rl_observation(step["obs"]), self.rl_observation(step["next_obs"])
-        losses = self.sac.losses(torch.cat([obs, z_fixed], -1), step["action"], step["reward"],
-                                 torch.cat([next_obs, z_fixed], -1), step["terminated"],
-                                 critic_grad_obs=torch.cat([obs, scale_gradient(z_rl, beta1)], -1))
+        windows = self.sample_windows()                  # consecutive episodes, each encoded: q(z | tau),
+                                                         # z ~ q
+        kl_loss = self.kl_loss(windows, beta2)           # J_KL: each posterior against the prior's prediction
+        extra = {name: loss(windows) for name, (_, loss) in self.extra_objectives.items()}
+        rl = self.rl_episodes(windows)                   # the episodes J_dec, J_Q and J_pi draw from
+        step = self.transition_batch(rl)                 # one batch of their transitions, each with its z
+        decoder_loss = self.decoder_loss(rl, step)       # J_dec
+        losses = self.rl_losses(rl, step, beta1)         # J_Q (beta1 of its gradient into q), J_pi, J_alpha
 
         total = losses["critic_loss"] + losses["actor_loss"] + losses["alpha_loss"] + decoder_loss + kl_loss
-        if predict_loss is not None:
-            total = total + config.predict_weight * predict_loss
-            losses["predict_loss"] = predict_loss.detach()
+        total = total + sum(weight * extra[name] for name, (weight, _) in self.extra_objectives.items())
         self.optimizer.zero_grad(set_to_none=True)
         total.backward()
         self.optimizer.step()
         self.sac.update_targets()
         self.gradient_steps += 1
-        losses.update(decoder_loss=decoder_loss, kl=kl_loss, posterior_std=posterior.log_std.exp().mean().detach(),
+        losses.update({name: value.detach() for name, value in extra.items()})
+        losses.update(decoder_loss=decoder_loss, kl=kl_loss,
+                      posterior_std=windows.episodes.posterior.log_std.exp().mean().detach(),
                       beta1=torch.tensor(beta1), beta2=torch.tensor(beta2))
         return losses
 
-    def predict_loss(self, batch: EpisodeBatch, transitions: torch.Tensor, targets: torch.Tensor,
-                     z_seq: torch.Tensor, start: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
+    def encode(self, batch: EpisodeBatch) -> EncodedEpisodes:
+        transitions, targets = transition_rows(batch.obs, batch.action, batch.reward, batch.next_obs)
+        posterior = self.encoder(self.scales.transition(transitions), batch.mask)
+        return EncodedEpisodes(batch, transitions, targets, posterior, posterior.rsample())
+
+    def sample_windows(self) -> Windows:
+        """``episode_windows`` windows of consecutive episodes, each the episode before it, ``prior_burn_in``
+        episodes and ``window_length`` scored ones, encoded from ``context_steps`` transitions each."""
+        config = self.config
+        batch, span = self.replay.sample_windows(config.episode_windows,
+                                                 config.prior_burn_in + config.window_length,
+                                                 self.generator, config.context_steps)
+        return Windows(self.encode(batch), config.episode_windows, span, config.prior_burn_in)
+
+    def kl_loss(self, windows: Windows, beta2: float) -> torch.Tensor:
+        """J_KL per transition over the scored episodes, the prior fed each previous posterior sample as data.
+
+        Only predictions after the burn-in are scored: by then the stored state (computed by older weights
+        from older posteriors) has been rewritten by the current ones."""
+        posterior = windows.episodes.posterior
+        prior, _ = self.prior(windows.per_window(windows.episodes.z)[:, :-1].detach(), windows.start)
+        q = DiagGaussian(*(scale_gradient(windows.scored(t), beta2)
+                           for t in (posterior.mean, posterior.log_std)))
+        lengths = windows.scored(windows.episodes.batch.lengths)
+        return (kl_divergence(q, windows.scored_predictions(prior)) / lengths).mean()
+
+    def prediction_loss(self, windows: Windows) -> torch.Tensor:
         """J_pred, per transition: how well a sample of the prior's prediction for each scored episode, made
         from the previous episode's posterior sample, decodes that episode's context transitions.
 
@@ -477,52 +527,98 @@ class LILACAgent(OffPolicyAgent):
         latent has seen the very path it decodes, the prediction has not, so only what carries over from one
         episode to the next (the task) pays; its gradient reaches the prior and, through the prior's input,
         the previous episode's encoder."""
-        windows, span = z_seq.shape[:2]
-        scored = self.config.prior_burn_in + 1
-        predicted, _ = self.prior(z_seq[:, :-1], start)
-        z_next = DiagGaussian(predicted.mean[:, scored - 1:], predicted.log_std[:, scored - 1:]).rsample()
-        steps = batch.mask.shape[1]
-        inputs = transitions.reshape(windows, span, steps, -1)[:, scored:]
-        outputs = targets.reshape(windows, span, steps, -1)[:, scored:]
-        mask = batch.mask.reshape(windows, span, steps)[:, scored:]
-        nll = self.decoder.negative_log_likelihood(self.scales.decoder_input(inputs),
-                                                   z_next.unsqueeze(2).expand(-1, -1, steps, -1),
-                                                   self.scales.target(outputs))
+        episodes = windows.episodes
+        predicted, _ = self.prior(windows.per_window(episodes.z)[:, :-1], windows.start)
+        z_next = windows.scored_predictions(predicted).rsample()
+        steps = episodes.batch.mask.shape[1]
+        mask = windows.scored(episodes.batch.mask)
+        nll = self.decoder.negative_log_likelihood(
+            self.scales.decoder_input(windows.scored(episodes.transitions)),
+            z_next.unsqueeze(2).expand(-1, -1, steps, -1),
+            self.scales.target(windows.scored(episodes.targets)))
         return (nll * mask).sum() / mask.sum()
 
-    def encode(self, batch: EpisodeBatch) -> tuple[torch.Tensor, torch.Tensor, DiagGaussian, torch.Tensor]:
-        """Encode each episode's context steps: (their transition rows, their decoder targets,
-        q(z | tau) per episode, a sample of it)."""
-        transitions, targets = transition_rows(batch.obs, batch.action, batch.reward, batch.next_obs)
-        posterior = self.encoder(self.scales.transition(transitions), batch.mask)
-        return transitions, targets, posterior, posterior.rsample()
+    def window_episodes(self, windows: Windows) -> RLEpisodes:
+        """Algorithm 1's: the windows' own episodes."""
+        return RLEpisodes(windows.episodes, *self.window_latents(windows))
 
-    def rl_latents(self, posterior: DiagGaussian, z: torch.Tensor, start: tuple[torch.Tensor, torch.Tensor],
-                   windows: int, span: int) -> tuple[torch.Tensor, torch.Tensor]:
-        """Each sampled episode's latent for J_Q and J_pi, and which episodes J_Q may draw from."""
-        mode = self.config.train_latent
-        if mode != "prior":
-            return (z if mode == "sample" else posterior.mean), torch.ones(windows * span)
+    def uniform_episodes(self, windows: Windows) -> RLEpisodes:
+        """``rl_episodes`` episodes drawn uniformly from the replay, encoded as the windows' are: a window's
+        consecutive episodes are alike (the task drifts slowly), a narrow slice of the replay to learn
+        from."""
+        positions = random_draw(torch.randint, self.replay.num_episodes, (self.config.rl_episodes,),
+                                generator=self.generator)
+        episodes = self.encode(self.replay.gather_episodes(positions.tolist(), self.config.context_steps,
+                                                           self.generator))
+        return RLEpisodes(episodes, *self.posterior_latents(episodes))
+
+    @staticmethod
+    def posterior_samples(episodes: EncodedEpisodes) -> tuple[torch.Tensor, torch.Tensor]:
+        """Each episode's sample of q(z | tau) (Algorithm 1's), every episode eligible."""
+        return episodes.z, torch.ones(episodes.z.shape[0])
+
+    @staticmethod
+    def posterior_means(episodes: EncodedEpisodes) -> tuple[torch.Tensor, torch.Tensor]:
+        """Each episode's mean of q(z | tau): the noiseless kind of latent the policy acts with."""
+        return episodes.posterior.mean, torch.ones(episodes.z.shape[0])
+
+    def acted_latents(self, windows: Windows) -> tuple[torch.Tensor, torch.Tensor]:
+        """The prior mean each window episode was acted with (the LSTM fed the previous posterior means), and
+        which episodes have one after the burn-in (the first of a window has none)."""
         with torch.no_grad():
-            acted, _ = self.prior(posterior.mean.reshape(windows, span, -1)[:, :-1], start)
-        # Episode j of a window has the prediction made after episode j - 1; none for the first.
-        latents = torch.cat([torch.zeros_like(acted.mean[:, :1]), acted.mean], 1).reshape(windows * span, -1)
-        eligible = (torch.arange(span) > self.config.prior_burn_in).float().repeat(windows)
+            acted, _ = self.prior(windows.per_window(windows.episodes.posterior.mean)[:, :-1], windows.start)
+        latents = torch.cat([torch.zeros_like(acted.mean[:, :1]), acted.mean], 1).reshape(
+            windows.count * windows.span, -1)
+        eligible = (torch.arange(windows.span) > windows.burn_in).float().repeat(windows.count)
         return latents, eligible
 
-    def decoder_loss(self, transitions: torch.Tensor, targets: torch.Tensor, mask: torch.Tensor, z: torch.Tensor,
-                     pick: torch.Tensor, z_pick: torch.Tensor) -> torch.Tensor:
-        """J_dec per transition: over the context transitions (episodes, steps, .) with their episode's z,
-        or over the ``pick`` of them that J_Q uses."""
-        if self.config.decode_context:
-            nll = self.decoder.negative_log_likelihood(
-                self.scales.decoder_input(transitions), z.unsqueeze(1).expand(-1, mask.shape[1], -1),
-                self.scales.target(targets))
-            return (nll * mask).sum() / mask.sum()
-        rows = mask.numel()
+    def transition_batch(self, rl: RLEpisodes) -> dict[str, torch.Tensor]:
+        """``batch_size`` transitions drawn from the eligible episodes' context steps, with where each came
+        from."""
+        mask = rl.episodes.batch.mask
+        weights = (mask * rl.eligible.unsqueeze(1)).reshape(-1)
+        # Drawn on the generator's device (multinomial takes its device from the weights).
+        pick = torch.multinomial(weights.to(self.generator.device), self.config.batch_size, replacement=True,
+                                 generator=self.generator).to(weights.device)
+        rows = weights.shape[0]
+        step = {name: getattr(rl.episodes.batch, name).reshape(rows, -1)[pick]
+                for name in ("obs", "action", "next_obs")}
+        step.update({name: getattr(rl.episodes.batch, name).reshape(-1)[pick]
+                     for name in ("reward", "terminated")})
+        return {**step, "row": pick, "episode": pick // mask.shape[1]}
+
+    def batch_decoder_loss(self, rl: RLEpisodes, step: dict[str, torch.Tensor]) -> torch.Tensor:
+        """J_dec per transition on the RL batch's transitions, each with its episode's posterior sample: the
+        decoder then costs as much as a critic, whatever the episode count."""
+        episodes, rows = rl.episodes, rl.episodes.batch.mask.numel()
         return self.decoder.negative_log_likelihood(
-            self.scales.decoder_input(transitions.reshape(rows, -1)[pick]), z_pick,
-            self.scales.target(targets.reshape(rows, -1)[pick])).mean()
+            self.scales.decoder_input(episodes.transitions.reshape(rows, -1)[step["row"]]),
+            episodes.z[step["episode"]],
+            self.scales.target(episodes.targets.reshape(rows, -1)[step["row"]])).mean()
+
+    def context_decoder_loss(self, rl: RLEpisodes, step: dict[str, torch.Tensor]) -> torch.Tensor:
+        """J_dec per transition on every context transition of the RL episodes (``decode_context``): each
+        episode's reconstruction from ``context_steps`` of its transitions, not the few a SAC batch holds."""
+        episodes, mask = rl.episodes, rl.episodes.batch.mask
+        nll = self.decoder.negative_log_likelihood(
+            self.scales.decoder_input(episodes.transitions),
+            episodes.z.unsqueeze(1).expand(-1, mask.shape[1], -1), self.scales.target(episodes.targets))
+        return (nll * mask).sum() / mask.sum()
+
+    def rl_losses(self, rl: RLEpisodes, step: dict[str, torch.Tensor],
+                  beta1: float) -> dict[str, torch.Tensor]:
+        """SAC's losses on (s, z): the latent is data to every loss but J_Q's own critic evaluation, through
+        which beta1 of J_Q's gradient reaches the inference network."""
+        z = rl.latents[step["episode"]]
+        fixed = z.detach()
+        obs, next_obs = self.rl_observation(step["obs"]), self.rl_observation(step["next_obs"])
+        critic_loss, q_mean = self.sac.critic_loss(torch.cat([obs, scale_gradient(z, beta1)], -1),
+                                                   step["action"], step["reward"], step["terminated"],
+                                                   torch.cat([next_obs, fixed], -1),
+                                                   torch.cat([next_obs, fixed], -1))
+        return {"critic_loss": critic_loss,
+                **self.sac.actor_losses(torch.cat([obs, fixed], -1), torch.cat([obs, fixed], -1)),
+                "q_mean": q_mean}
 
     def episode_log(self) -> dict[str, float]:
         """The prior's predicted latent mean for the episode just played, and its posterior mean."""

@@ -13,7 +13,8 @@ from torch.nn import functional as F
 ACTOR_LOG_STD_MIN, ACTOR_LOG_STD_MAX = -20.0, 2.0
 
 
-def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, activation: type[nn.Module] = nn.ReLU) -> nn.Sequential:
+def mlp(in_dim: int, hidden: Sequence[int], out_dim: int,
+        activation: type[nn.Module] = nn.ReLU) -> nn.Sequential:
     """A fully connected network: ``len(hidden)`` hidden layers, then a linear output."""
     layers: list[nn.Module] = []
     for width in hidden:
@@ -84,7 +85,8 @@ class TanhGaussianActor(nn.Module):
         # The log-density terms that depend on neither the state nor the noise, summed over actions:
         # the Gaussian's normaliser, the 2 log 2 of each tanh Jacobian (below) and the box's scale.
         # Derived from action_scale, so not saved with it.
-        offset = (0.5 * math.log(2 * math.pi) + 2.0 * math.log(2.0)) * action_dim + torch.log(self.action_scale).sum()
+        offset = ((0.5 * math.log(2 * math.pi) + 2.0 * math.log(2.0)) * action_dim
+                  + torch.log(self.action_scale).sum())
         self.register_buffer("log_prob_offset", offset, persistent=False)
 
     def forward(self, obs: torch.Tensor, deterministic: bool = False) -> tuple[torch.Tensor, torch.Tensor]:

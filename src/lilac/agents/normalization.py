@@ -61,11 +61,13 @@ class RunningStandardizer:
         self._refresh()
 
     def _refresh(self) -> None:
-        self.mean, self.std = (torch.as_tensor(x, dtype=torch.float32) for x in (self.stats.mean, self.stats.std()))
+        self.mean, self.std = (torch.as_tensor(x, dtype=torch.float32)
+                               for x in (self.stats.mean, self.stats.std()))
 
     def update(self, rows: np.ndarray | torch.Tensor) -> None:
         """Add a batch of rows (N, dim) to the statistics."""
-        self.stats.update_batch(rows.detach().cpu().numpy() if isinstance(rows, torch.Tensor) else np.asarray(rows))
+        self.stats.update_batch(rows.detach().cpu().numpy() if isinstance(rows, torch.Tensor)
+                                else np.asarray(rows))
         self._refresh()
 
     def __call__(self, raw: torch.Tensor) -> torch.Tensor:

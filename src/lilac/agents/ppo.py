@@ -292,7 +292,8 @@ class PPOAgent:
         with torch.no_grad():
             x = as_tensor(normalised)
             mean = self.model.actor(x)
-            action = mean + self.model.log_std.exp() * random_draw(torch.randn, mean.shape, generator=self.generator)
+            action = mean + self.model.log_std.exp() * random_draw(torch.randn, mean.shape,
+                                                                   generator=self.generator)
             log_prob = DiagGaussian(mean, self.model.log_std).log_prob(action)
             value = self.model.value(x)
         action = action.cpu().numpy()
@@ -307,7 +308,8 @@ class PPOAgent:
             mean = self.model.actor(as_tensor(self.obs_normalizer(obs, update=False)))
             action = mean
             if not deterministic:
-                action = mean + self.model.log_std.exp() * random_draw(torch.randn, mean.shape, generator=self.generator)
+                action = mean + self.model.log_std.exp() * random_draw(torch.randn, mean.shape,
+                                                                       generator=self.generator)
         return np.clip(action.cpu().numpy(), self.action_low, self.action_high)
 
     def observe(self, obs: np.ndarray, action: np.ndarray, reward: float, next_obs: np.ndarray,

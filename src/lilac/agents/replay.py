@@ -36,7 +36,8 @@ class EpisodeBatch:
 class EpisodeReplay:
     """A FIFO of whole episodes with a capacity counted in transitions."""
 
-    def __init__(self, capacity: int, obs_dim: int, action_dim: int, episode_extras: dict[str, int] | None = None):
+    def __init__(self, capacity: int, obs_dim: int, action_dim: int,
+                 episode_extras: dict[str, int] | None = None):
         if capacity <= 0:
             raise ValueError(f"replay capacity must be a positive number of transitions, got {capacity}")
         self.capacity = int(capacity)
@@ -70,7 +71,8 @@ class EpisodeReplay:
         if length == 0:
             return
         if length > self.capacity:
-            raise ValueError(f"an episode of {length} transitions exceeds the replay capacity {self.capacity}")
+            raise ValueError(f"an episode of {length} transitions exceeds the replay capacity "
+                             f"{self.capacity}")
         if self.episodes and number != self.episodes[-1][0] + 1:
             raise ValueError(f"episodes must be added in order: got {number} after {self.episodes[-1][0]}")
         while self.capacity - self.size < length:
@@ -93,7 +95,8 @@ class EpisodeReplay:
     def sample_transitions(self, batch_size: int, generator: torch.Generator) -> dict[str, torch.Tensor]:
         """Uniform transitions from everything stored."""
         first_slot = self.episodes[0][1]
-        slots = (first_slot + random_draw(torch.randint, self.size, (batch_size,), generator=generator)) % self.capacity
+        slots = (first_slot
+                 + random_draw(torch.randint, self.size, (batch_size,), generator=generator)) % self.capacity
         return {name: self.data[name][slots] for name in FIELDS}
 
     def sample_windows(self, windows: int, length: int, generator: torch.Generator,
@@ -128,7 +131,8 @@ class EpisodeReplay:
         starts = torch.tensor([c[1] for c in chosen]).unsqueeze(1)
         longest = int(lengths.max())
         if steps is not None and longest > steps:
-            offsets = (random_draw(torch.rand, len(chosen), steps, generator=generator) * lengths.unsqueeze(1)).long()
+            offsets = (random_draw(torch.rand, len(chosen), steps, generator=generator)
+                       * lengths.unsqueeze(1)).long()
             mask = torch.ones(len(chosen), steps)
         else:
             # Padding repeats the episode's last transition; the mask removes it from every loss.
@@ -156,7 +160,8 @@ class EpisodeReplay:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         if state["capacity"] != self.capacity:
-            raise ValueError(f"replay capacity mismatch: checkpoint {state['capacity']}, config {self.capacity}")
+            raise ValueError(f"replay capacity mismatch: checkpoint {state['capacity']}, "
+                             f"config {self.capacity}")
         for tensor in self.data.values():
             tensor.zero_()
         self.episodes.clear()

@@ -47,13 +47,15 @@ class SACConfig:
     updates_per_step: float = hp(1.0, "gradient steps per environment step, run at each episode's end")
     init_alpha: float = hp(0.1, "initial temperature (see README: 1.0 swamps rewards of a tenth per step)")
     target_entropy_scale: float = hp(1.0, "target entropy = -scale * action dimension")
-    standardize_obs: bool = hp(False, "actor and critic read observations in units of the running mean and spread of those lived so far (not SLAC)")
+    standardize_obs: bool = hp(False, "actor and critic read observations in units of the running mean and "
+                                      "spread of those lived so far (not SLAC)")
     matmul_precision: str = hp("highest", MATMUL_PRECISION_HELP)
 
     def __post_init__(self):
         check_matmul_precision(self.matmul_precision)
         # A learning rate of 0 for the temperature keeps it fixed at init_alpha, a SAC variant of its own.
-        check_fields(self, positive=("tau", "lr_actor", "lr_critic", "batch_size", "replay_capacity", "init_alpha"),
+        check_fields(self, positive=("tau", "lr_actor", "lr_critic", "batch_size", "replay_capacity",
+                                     "init_alpha"),
                      non_negative=("lr_alpha", "random_steps", "learning_starts", "updates_per_step",
                                    "target_entropy_scale"),
                      unit=("gamma", "tau"), widths=("hidden",))
@@ -64,7 +66,7 @@ class SoftActorCritic(torch.nn.Module):
 
     The actor reads inputs of size ``in_dim``; the critics read ``critic_in_dim`` (default the same),
     so that an agent can give them different views, as SLAC does (history for the actor, latent for
-    the critics).
+    the critics). ``critic_loss`` and ``actor_losses`` take each view apart; ``losses`` is SAC's, one view.
     """
 
     def __init__(self, in_dim: int, action_space: gym.spaces.Box, config: SACConfig,
@@ -85,34 +87,38 @@ class SoftActorCritic(torch.nn.Module):
                 {"params": list(self.critic.parameters()), "lr": config.lr_critic},
                 {"params": [self.log_alpha], "lr": config.lr_alpha}]
 
-    def losses(self, obs: torch.Tensor, action: torch.Tensor, reward: torch.Tensor, next_obs: torch.Tensor,
-               terminated: torch.Tensor, critic_obs: torch.Tensor | None = None,
-               next_critic_obs: torch.Tensor | None = None,
-               critic_grad_obs: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
-        """J_Q, J_pi and J_alpha of one batch.
+    def critic_loss(self, critic_obs: torch.Tensor, action: torch.Tensor, reward: torch.Tensor,
+                    terminated: torch.Tensor, next_actor_obs: torch.Tensor,
+                    next_critic_obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """J_Q of one batch, and the batch's mean Q.
 
-        ``obs``/``next_obs`` are the actor's inputs, ``critic_obs``/``next_critic_obs`` the critics'
-        (default: the actor's). ``critic_grad_obs`` (default ``critic_obs``) is the input of J_Q's own
-        critic evaluation, which LILAC routes so that the encoder receives J_Q's gradient.
-        A terminal next state cuts the bootstrap; a truncated one does not (it is not terminal).
+        The target's next action is the actor's, from its own view of the next state (``next_actor_obs``),
+        valued by the target critics on theirs. A terminal next state cuts the bootstrap; a truncated one
+        does not (it is not terminal). ``critic_obs`` is the only input J_Q's gradient flows back through.
         """
-        critic_obs = obs if critic_obs is None else critic_obs
-        next_critic_obs = next_obs if next_critic_obs is None else next_critic_obs
-        critic_grad_obs = critic_obs if critic_grad_obs is None else critic_grad_obs
         alpha = self.log_alpha.exp().detach()
         with torch.no_grad():
-            next_action, next_log_prob = self.actor(next_obs)
+            next_action, next_log_prob = self.actor(next_actor_obs)
             next_q = self.target_critic(next_critic_obs, next_action).min(dim=0).values
             target = reward + self.gamma * (1.0 - terminated) * (next_q - alpha * next_log_prob)
-        q = self.critic(critic_grad_obs, action)
+        q = self.critic(critic_obs, action)
         # Each critic's mean of 0.5 (Q - target)^2, summed over the critics: one fused loss operation.
-        critic_loss = 0.5 * q.shape[0] * F.mse_loss(q, target.expand_as(q))
-        new_action, log_prob = self.actor(obs)
+        return 0.5 * q.shape[0] * F.mse_loss(q, target.expand_as(q)), q.mean().detach()
+
+    def actor_losses(self, actor_obs: torch.Tensor, critic_obs: torch.Tensor) -> dict[str, torch.Tensor]:
+        """J_pi (the critics' weights held fixed) and J_alpha of one batch, seen by each from its own view."""
+        alpha = self.log_alpha.exp().detach()
+        new_action, log_prob = self.actor(actor_obs)
         q_new = self.critic(critic_obs, new_action, detach_params=True).min(dim=0).values
-        actor_loss = (alpha * log_prob - q_new).mean()
-        alpha_loss = -(self.log_alpha * (log_prob.detach() + self.target_entropy)).mean()
-        return {"critic_loss": critic_loss, "actor_loss": actor_loss, "alpha_loss": alpha_loss,
-                "q_mean": q.mean().detach(), "entropy": -log_prob.mean().detach(), "alpha": alpha}
+        return {"actor_loss": (alpha * log_prob - q_new).mean(),
+                "alpha_loss": -(self.log_alpha * (log_prob.detach() + self.target_entropy)).mean(),
+                "entropy": -log_prob.mean().detach(), "alpha": alpha}
+
+    def losses(self, obs: torch.Tensor, action: torch.Tensor, reward: torch.Tensor, next_obs: torch.Tensor,
+               terminated: torch.Tensor) -> dict[str, torch.Tensor]:
+        """J_Q, J_pi and J_alpha of one batch that actor and critics see alike (SAC's)."""
+        critic_loss, q_mean = self.critic_loss(obs, action, reward, terminated, next_obs, next_obs)
+        return {"critic_loss": critic_loss, **self.actor_losses(obs, obs), "q_mean": q_mean}
 
     def update_targets(self) -> None:
         polyak_update(self.target_critic.parameters(), self.critic.parameters(), self.tau)
@@ -127,7 +133,8 @@ class SACAgent(OffPolicyAgent):
                  seed: int):
         obs_dim = int(np.prod(observation_space.shape))
         super().__init__(action_space, config,
-                         EpisodeReplay(config.replay_capacity, obs_dim, int(np.prod(action_space.shape))), seed)
+                         EpisodeReplay(config.replay_capacity, obs_dim, int(np.prod(action_space.shape))),
+                         seed)
         self.model = SoftActorCritic(obs_dim, action_space, config)
         self.optimizer = make_adam(self.model.param_groups(config))
         self.obs_scale = RunningStandardizer(obs_dim)
@@ -159,8 +166,8 @@ class SACAgent(OffPolicyAgent):
         return losses
 
     def state_dict(self) -> dict[str, Any]:
-        return {**super().state_dict(), "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
-                "obs_scale": self.obs_scale.state_dict()}
+        return {**super().state_dict(), "model": self.model.state_dict(),
+                "optimizer": self.optimizer.state_dict(), "obs_scale": self.obs_scale.state_dict()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         super().load_state_dict(state)

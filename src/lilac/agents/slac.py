@@ -102,14 +102,20 @@ class SLACConfig(SACConfig):
     encoder_hidden: list = hp([64, 64], "hidden widths of the inference networks and the latent dynamics")
     decoder_hidden: list = hp([64, 64], "hidden widths of the observation decoder and the reward model")
     lr_model: float = hp(1e-4, "latent model learning rate")
-    sequence_length: int = hp(8, "transitions per training sequence; the actor sees that many observations unless actor_history is set")
+    sequence_length: int = hp(8, "transitions per training sequence; the actor sees that many observations "
+                                 "unless actor_history is set")
     model_batch_size: int = hp(32, "sequences of each batch the model trains on (the first of the SAC batch)")
     pretrain_steps: int = hp(10_000, "model-only gradient steps before the first SAC update")
-    standardize_observations: bool = hp(True, "the model reads observations standardised by the pre-training data's statistics")
-    model_update_every: int = hp(1, "gradient steps per latent-model update once RL runs (1: every step, as the original)")
-    critic_latent: str = hp("sample", "what the critics read: a 'sample' of the filter (the original) or the filter run on means")
-    actor_history: int = hp(0, "observations the actor sees, the newest last, with the actions between them (0: sequence_length, the original)")
-    decoder_std: float = hp(0.1, "fixed spread of the observation decoder, in the model's observation units (0: learned)")
+    standardize_observations: bool = hp(True, "the model reads observations standardised by "
+                                              "the pre-training data's statistics")
+    model_update_every: int = hp(1, "gradient steps per latent-model update once RL runs "
+                                    "(1: every step, as the original)")
+    critic_latent: str = hp("sample", "what the critics read: a 'sample' of the filter (the original) "
+                                      "or the filter run on means")
+    actor_history: int = hp(0, "observations the actor sees, the newest last, with the actions between them "
+                               "(0: sequence_length, the original)")
+    decoder_std: float = hp(0.1, "fixed spread of the observation decoder, in the model's observation units "
+                                 "(0: learned)")
 
     #: Fields whose default differs from what a run made before the field existed did: such a run
     #: resumes with this value (see ``lilac.train.with_current_defaults``).
@@ -117,8 +123,8 @@ class SLACConfig(SACConfig):
 
     def __post_init__(self):
         super().__post_init__()
-        check_fields(self, positive=("z1_dim", "z2_dim", "sequence_length", "model_batch_size", "model_update_every",
-                                     "lr_model"),
+        check_fields(self, positive=("z1_dim", "z2_dim", "sequence_length", "model_batch_size",
+                                     "model_update_every", "lr_model"),
                      non_negative=("pretrain_steps",), widths=("encoder_hidden", "decoder_hidden"))
         if not 0 <= self.actor_history <= self.sequence_length:
             raise ValueError(f"actor_history must be between 0 (sequence_length) and sequence_length "
@@ -340,7 +346,8 @@ class SLACAgent(OffPolicyAgent):
         obs_dim = int(np.prod(observation_space.shape))
         action_dim = int(np.prod(action_space.shape))
         H = config.actor_history_length
-        super().__init__(action_space, config, EpisodeReplay(config.replay_capacity, obs_dim, action_dim), seed)
+        super().__init__(action_space, config, EpisodeReplay(config.replay_capacity, obs_dim, action_dim),
+                         seed)
         self.model = LatentModel(obs_dim, action_dim, config)
         # The actor reads the recent history, the critics the latent.
         self.sac = SoftActorCritic(H * obs_dim + (H - 1) * action_dim, action_space, config,
@@ -416,14 +423,16 @@ class SLACAgent(OffPolicyAgent):
                 z = self.model.filter(batch.obs, batch.action, sample=False).latent
             else:
                 others = batch.rows(model_rows, sac_rows)
-                z = torch.cat([posterior.latent.detach(), self.model.filter(others.obs, others.action).latent])
+                z = torch.cat([posterior.latent.detach(),
+                               self.model.filter(others.obs, others.action).latent])
 
         sac_batch = batch.rows(0, sac_rows)
         at = (torch.arange(sac_rows), sac_batch.position)            # each sequence's drawn transition
         after = (at[0], at[1] + 1)
-        losses = self.sac.losses(sac_batch.history, sac_batch.action[at], sac_batch.reward[at],
-                                 sac_batch.next_history, sac_batch.terminated, critic_obs=z[at],
-                                 next_critic_obs=z[after])
+        critic_loss, q_mean = self.sac.critic_loss(z[at], sac_batch.action[at], sac_batch.reward[at],
+                                                   sac_batch.terminated, sac_batch.next_history, z[after])
+        losses = {"critic_loss": critic_loss, **self.sac.actor_losses(sac_batch.history, z[at]),
+                  "q_mean": q_mean}
 
         rl_loss = losses["critic_loss"] + losses["actor_loss"] + losses["alpha_loss"]
         self._step(rl_loss + model_losses["model_loss"] if train_model else rl_loss)

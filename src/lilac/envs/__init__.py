@@ -64,6 +64,6 @@ def register_all() -> None:
 
 register_all()
 
-__all__ = ["ENVIRONMENTS", "ConstantSchedule", "DPMDPEnv", "DPMDPWrapper", "FunctionSchedule", "GaussianRandomWalk",
-           "MarkovJumps", "Schedule", "ScheduleLike", "TaskLifetime", "TaskSpec", "environment_class", "register_all",
-           "schedule_from_spec"]
+__all__ = ["ENVIRONMENTS", "ConstantSchedule", "DPMDPEnv", "DPMDPWrapper", "FunctionSchedule",
+           "GaussianRandomWalk", "MarkovJumps", "Schedule", "ScheduleLike", "TaskLifetime", "TaskSpec",
+           "environment_class", "register_all", "schedule_from_spec"]

@@ -96,8 +96,8 @@ def check_oracle_noise(value: Any, oracle: bool, size: int) -> np.ndarray | None
                   for v in entries)
     if not numeric or entries.ndim != 1 or len(entries) not in (1, size) \
             or not all(math.isfinite(v) and v >= 0 for v in entries):
-        raise ValueError(f"oracle_noise must be a finite number >= 0 or a list of {size} of them (one per task "
-                         f"entry), got {value!r}")
+        raise ValueError(f"oracle_noise must be a finite number >= 0 or a list of {size} of them "
+                         f"(one per task entry), got {value!r}")
     std = np.broadcast_to(entries.astype(np.float64), (size,)).copy()
     if not std.any():
         return None
@@ -158,7 +158,8 @@ class TaskLifetime:
         """``task_index`` and ``task``: scalar parameters as floats, the others as fresh array copies
         (users keep infos, and Gymnasium's checker forbids infos that share data)."""
         return {"task_index": self.index,
-                "task": {name: float(value) if value.ndim == 0 else value.copy() for name, value in self.task.items()}}
+                "task": {name: float(value) if value.ndim == 0 else value.copy()
+                         for name, value in self.task.items()}}
 
     def state_dict(self) -> dict[str, Any]:
         return {"seed": self.seed, "index": self.index}

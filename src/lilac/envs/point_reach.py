@@ -60,7 +60,8 @@ class PointReachEnv(DPMDPEnv):
         image = raster.blank(size, 2 * size)
 
         def pixel(u: float, v: float, centre_v: float, panel: int) -> tuple[float, float]:
-            return (size / 2 - (v - centre_v) / half * size / 2, panel * size + size / 2 + u / half * size / 2)
+            return (size / 2 - (v - centre_v) / half * size / 2,
+                    panel * size + size / 2 + u / half * size / 2)
 
         goal = self.lifetime.task.get("goal", HAND_START)
         for panel, (axis, centre) in enumerate(((1, 0.0), (2, 0.2))):

@@ -48,7 +48,8 @@ def reach_schedule(rate: float | None, schedule: ScheduleLike | None) -> Schedul
     if schedule is None:
         return goal_schedule(DEFAULT_RATE if rate is None else rate)
     if rate is not None:
-        raise ValueError(f"rate={rate!r} sets the paper's circle schedule and cannot be combined with schedule=")
+        raise ValueError(f"rate={rate!r} sets the paper's circle schedule and cannot be combined with "
+                         f"schedule=")
     return schedule
 
 

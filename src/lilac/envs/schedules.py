@@ -81,8 +81,9 @@ class _CachedPath:
     def value(self, index: int, initial: Callable[[np.random.Generator], np.ndarray],
               step: Callable[[np.ndarray, np.random.Generator], np.ndarray]) -> np.ndarray:
         if index < self.first_index:
-            raise ValueError(f"task index must be >= {self.first_index} (the schedule's first_index), got {index}; "
-                             f"the Open World's segments count from 0, so give its schedules first_index=0")
+            raise ValueError(f"task index must be >= {self.first_index} (the schedule's first_index), "
+                             f"got {index}; the Open World's segments count from 0, so give its schedules "
+                             f"first_index=0")
         position = index - self.first_index
         if not self._path:
             self._path.append(initial(self._rng))
@@ -121,8 +122,10 @@ class GaussianRandomWalk:
                                  f"got {sorted(given)}")
         self.step_std = {n: np.broadcast_to(np.asarray(step_std[n], float), self.initial[n].shape)
                          for n in self.names}
-        self.low = {n: np.broadcast_to(np.asarray(low[n], float), self.initial[n].shape) for n in self.names}
-        self.high = {n: np.broadcast_to(np.asarray(high[n], float), self.initial[n].shape) for n in self.names}
+        self.low = {n: np.broadcast_to(np.asarray(low[n], float), self.initial[n].shape)
+                    for n in self.names}
+        self.high = {n: np.broadcast_to(np.asarray(high[n], float), self.initial[n].shape)
+                     for n in self.names}
         for n in self.names:
             if np.any(self.step_std[n] < 0) or not np.all(np.isfinite(self.step_std[n])):
                 raise ValueError(f"GaussianRandomWalk step_std[{n!r}] must be finite and >= 0, "
@@ -256,7 +259,8 @@ def _schedule_from_keywords(kind: str, keywords: dict, first_index: int) -> Sche
     if kind == "constant":
         return ConstantSchedule(_task_mapping(keywords["values"], "values"))
     if kind == "random_walk":
-        return GaussianRandomWalk(**{k: _task_mapping(v, k) for k, v in keywords.items()}, first_index=first_index)
+        return GaussianRandomWalk(**{k: _task_mapping(v, k) for k, v in keywords.items()},
+                                  first_index=first_index)
     modes = keywords["modes"]
     if isinstance(modes, (str, Mapping)) or not isinstance(modes, Sequence):
         raise ValueError(f"modes must be a list of tasks, got {modes!r}")

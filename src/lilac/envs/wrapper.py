@@ -44,7 +44,8 @@ class DPMDPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """``env`` made a DP-MDP: at every reset the lifetime moves to its next task, which ``apply`` sets on the
     unwrapped environment right after the wrapped reset (so that the reset cannot undo it).
 
-    ``task_low`` / ``task_high`` bound the task entries in the oracle's observation space (default: unbounded).
+    ``task_low`` / ``task_high`` bound the task entries in the oracle's observation space (default:
+    unbounded).
     """
 
     def __init__(self, env: gym.Env, schedule: ScheduleLike, apply: ApplyTask, oracle: bool = False,
@@ -59,8 +60,8 @@ class DPMDPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if isinstance(schedule, Mapping):
             schedule = schedule_from_spec(schedule, 1)
         elif not (callable(getattr(schedule, "task", None)) and callable(getattr(schedule, "reseed", None))):
-            raise ValueError(f"schedule must have task(index) and reseed(seed) methods (see lilac.envs.schedules), "
-                             f"got {schedule!r}")
+            raise ValueError(f"schedule must have task(index) and reseed(seed) methods "
+                             f"(see lilac.envs.schedules), got {schedule!r}")
         self.apply = apply
         self.oracle = bool(oracle)
         self.task_spec = task_spec_of(schedule, task_low, task_high)
@@ -68,7 +69,8 @@ class DPMDPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._rng = np.random.default_rng()
         if self.oracle:
             if not isinstance(env.observation_space, gym.spaces.Box):
-                raise ValueError(f"oracle=True appends the task to a Box observation, not {env.observation_space}")
+                raise ValueError(f"oracle=True appends the task to a Box observation, "
+                                 f"not {env.observation_space}")
             self.observation_space = oracle_space(env.observation_space, self.task_spec)
 
     def _observe(self, obs: np.ndarray) -> np.ndarray:
