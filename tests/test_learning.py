@@ -91,25 +91,25 @@ def test_prior_predicts_the_coming_goal(tmp_path):
 
 
 #: The returns check: 25-step episodes, 400 of them, 2x64 networks, every method on standardised
-#: observations and LILAC's RL batch from 32 episodes drawn over the replay (the options of its
-#: best measured configuration, docs/experiments.md), its latent model otherwise as in the Appendix B preset.
+#: observations, LILAC at its defaults (the recommended configuration), its latent model otherwise as in
+#: the Appendix B preset.
 RETURNS_COMMON = {"hidden": [64, 64], "batch_size": 128, "random_steps": 1000, "learning_starts": 1000,
                   "standardize_obs": True}
 RETURNS_STEPS, FINAL_EPISODES = 10_000, 80
-#: LILAC minus SAC over the last 80 episodes, measured for seeds 0 to 4 at this configuration:
-#: 0.74, 0.74, 0.54, 0.58, 0.51. On one machine and torch build a seed gives the same runs every time;
-#: the margin is for another CPU or build, whose rounding sends the runs down other trajectories, as a
-#: new seed does. The standard error of one run's 80-episode mean is 0.07 to 0.13, so of a difference
-#: of two runs at most 0.19: a margin of 0.3 is more than 1.5 of those above a tie on each of the two
-#: seeds, and below the smallest gap measured.
+#: LILAC minus SAC over the last 80 episodes, measured for seeds 0 to 4 at this configuration on the AMD
+#: EPYC: 0.89, 1.09, 0.74, 0.89, 0.79 (0.74, 0.74, 0.54, 0.58, 0.51 with the RL batch from 32 episodes and
+#: the paper's other switches). On one machine and torch build a seed gives the same runs every time; the
+#: margin is for another CPU or build, whose rounding sends the runs down other trajectories, as a new
+#: seed does. The standard error of one run's 80-episode mean is 0.07 to 0.13, so of a difference of two
+#: runs at most 0.19: a margin of 0.3 is more than 1.5 of those above a tie on each of the two seeds, and
+#: below the smallest gap measured.
 RETURNS_MARGIN = 0.3
 
 
 def final_return(tmp_path, algo, seed):
-    overrides = {**RETURNS_COMMON, **({"rl_episodes": 32} if algo == "lilac" else {})}
     spec = RunSpec(env_id="lilac/PointReach-v0", algo=algo, seed=seed, total_steps=RETURNS_STEPS,
-                   out=tmp_path / f"{algo}-s{seed}", env_kwargs={"episode_steps": 25}, overrides=overrides,
-                   progress=False, tensorboard=False)
+                   out=tmp_path / f"{algo}-s{seed}", env_kwargs={"episode_steps": 25},
+                   overrides=RETURNS_COMMON, progress=False, tensorboard=False)
     trainer = Trainer(spec)
     returns = []
     while trainer.env_steps < RETURNS_STEPS:
