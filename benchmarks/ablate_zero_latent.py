@@ -1,13 +1,13 @@
 """Ablation: LILAC whose actor and critic always read z = 0, everything else unchanged.
 
-The encoder, decoder and prior still train (J_dec, J_KL), the SAC batch still comes from the
-sampled windows' context transitions, and the policy acts in the same loop; only the latent the
-RL parts read is replaced by zeros, in training and in acting. If this run learns like SAC while
-LILAC does not, what fails is the latent as an input, not the rest of LILAC's update.
+The encoder, decoder and prior still train (J_dec, J_KL), the SAC batch comes from where the
+configuration says, and the policy acts in the same loop; only the latent the RL parts read is
+replaced by zeros, in training and in acting. If this run learns like SAC while LILAC does not, what
+fails is the latent as an input, not the rest of LILAC's update.
 
-Takes ``lilac train``'s arguments:
+Takes ``lilac train``'s arguments (``--preset paper``: the configuration of docs/experiments.md's ablation):
 
-    python benchmarks/ablate_zero_latent.py train lilac/SawyerReach-v0 --algo lilac --seed 0 \\
+    python benchmarks/ablate_zero_latent.py train lilac/SawyerReach-v0 --algo lilac --preset paper --seed 0 \\
         --total-steps 20000 --random-steps 2000 --learning-starts 2000 --threads 1 --out DIR
 """
 
@@ -21,8 +21,12 @@ from lilac.agents import lilac
 from lilac.cli import main
 
 
-def zero_rl_latents(self, posterior, z, start, windows, span):
-    return torch.zeros_like(z), torch.ones(windows * span)
+def zero_posterior_latents(episodes):
+    return torch.zeros_like(episodes.z), torch.ones(episodes.z.shape[0])
+
+
+def zero_acted_latents(self, windows):
+    return zero_posterior_latents(windows.episodes)
 
 
 def zero_acting_latent(self, belief):
@@ -30,6 +34,9 @@ def zero_acting_latent(self, belief):
 
 
 if __name__ == "__main__":
-    lilac.LILACAgent.rl_latents = zero_rl_latents
+    # Every latent J_Q and J_pi can read, whichever the configuration picks when the agent is built.
+    lilac.LILACAgent.posterior_samples = staticmethod(zero_posterior_latents)
+    lilac.LILACAgent.posterior_means = staticmethod(zero_posterior_latents)
+    lilac.LILACAgent.acted_latents = zero_acted_latents
     lilac.LILACAgent._latent_from = zero_acting_latent
     sys.exit(main())

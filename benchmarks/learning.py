@@ -55,6 +55,8 @@ def run_command(args: argparse.Namespace, algo: str, seed: int, folder: Path) ->
         command += [f"--{name.replace('_', '-')}", value]
     if (folder / "config.json").exists():
         command.append("--resume")
+    elif algo == "lilac" and args.preset != "default":
+        command += ["--preset", args.preset]
     return command
 
 
@@ -161,6 +163,9 @@ def main() -> None:
     parser.add_argument("--set", nargs="*", default=[],
                         help="hyperparameters as name=value, "
                              "or algo[,algo...]:name=value for those algorithms only")
+    parser.add_argument("--preset", default="paper", choices=["default", "paper"],
+                        help="LILAC's preset: the research log's commands ran before the recommended LILAC "
+                             "became the default, so they reproduce with 'paper'")
     parser.add_argument("--jobs", type=int, default=2, help="runs at a time (one core each)")
     parser.add_argument("--runs-dir", type=Path, default=None,
                         help="where the full runs go (default runs/bench/<out>)")

@@ -31,7 +31,8 @@ def rate_args(args: argparse.Namespace, rate: float) -> argparse.Namespace:
     kwargs = {**json.loads(args.env_kwargs or "{}"), "rate": rate}
     name = f"rate-{rate:g}"
     return argparse.Namespace(env=args.env, algos=args.algos, seeds=args.seeds, total_steps=args.total_steps,
-                              env_kwargs=json.dumps(kwargs), set=args.set, runs_dir=args.runs_dir / name,
+                              env_kwargs=json.dumps(kwargs), set=args.set, preset=args.preset,
+                              runs_dir=args.runs_dir / name,
                               out=args.out / name, smooth=args.smooth,
                               title=f"{args.env}, rate {rate:g} rad per episode")
 
@@ -86,6 +87,8 @@ def main() -> None:
     parser.add_argument("--total-steps", type=int, required=True)
     parser.add_argument("--env-kwargs", default="", help="JSON environment arguments besides the rate")
     parser.add_argument("--set", nargs="*", default=[], help="as in benchmarks/learning.py")
+    parser.add_argument("--preset", default="paper", choices=["default", "paper"],
+                        help="LILAC's preset, as in benchmarks/learning.py")
     parser.add_argument("--jobs", type=int, default=2, help="runs at a time (one core each)")
     parser.add_argument("--runs-dir", type=Path, default=None,
                         help="where the full runs go (default runs/bench/<out>)")

@@ -53,7 +53,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as folder:
         spec = RunSpec(env_id="lilac/PointReach-v0", algo="lilac", seed=0, total_steps=10**9,
                        out=Path(folder) / "run", env_kwargs={"episode_steps": args.episode_steps},
-                       overrides=SETTINGS, progress=False, tensorboard=False)
+                       overrides=SETTINGS, preset="paper", progress=False, tensorboard=False)
         trainer = Trainer(spec)
         samples: dict[int, tuple[float, float, float]] = {}
         for _ in range(args.episodes):

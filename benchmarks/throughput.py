@@ -60,7 +60,8 @@ def _lstm_extras(agent):
 
 def ours(env_id: str, algo: str, overrides: dict, episodes: int):
     env = gym.make(env_id)
-    config = resolve_config(env_id, algo, overrides)
+    # The paper's LILAC (the RL batch from the windows), as every recorded timing measured it.
+    config = resolve_config(env_id, algo, overrides, preset="paper")
     agent = algorithm(algo).agent(env.observation_space, env.action_space, config, 0)
     fill_with_random_episodes(agent, env, episodes, 0)
     return agent, env

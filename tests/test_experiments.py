@@ -75,9 +75,11 @@ def test_cells_folders_and_commands():
       "methods": {"o": {"algo": "oracle"}}}, "the oracle needs an environment that takes oracle=True"),
     ({"methods": {"x": {"algo": ["sac"]}}}, "unknown algorithm ['sac']"),
     ({"environments": {"r": {"id": "lilac/PointReach-v0", "steps": {"quick": 1, "paper": 2},
-                             "overrides": {"encoder_pool": "attention"}}}},
-     "methods.sac.overrides (with environments.r.overrides) on r: "
-     "unknown hyperparameter(s) ['encoder_pool']"),
+                             "overrides": {"hiden": [4]}}}},
+     "environments.r.overrides names hyperparameters no algorithm has: ['hiden']"),
+    ({"environments": {"r": {"id": "lilac/PointReach-v0", "steps": {"quick": 1, "paper": 2},
+                             "overrides": {"batch_size": 0}}}},
+     "methods.sac.overrides (with environments.r.overrides) on r: batch_size must be a positive"),
     ({"environments": {"r": {"id": "lilac/PointReach-v0", "steps": {"quick": 1, "paper": 2},
                              "overrides": 3}}},
      "environments.r.overrides must be a table"),
@@ -97,6 +99,12 @@ def test_environment_overrides_apply_to_every_method_under_its_own():
         "overrides": {"hidden": [8, 8], "batch_size": 32}}})).cells()
     assert {c.method: dict(c.overrides) for c in cells} == {"sac": {"hidden": [16, 16], "batch_size": 32},
                                                             "ppo": {"hidden": [8, 8], "batch_size": 32}}
+    # An algorithm without a field (PPO has no random phase) runs without it, as with Appendix B's entries.
+    cells = parse_experiment(grid(environments={"reach": {
+        "id": "lilac/PointReach-v0", "steps": {"quick": 300, "paper": 1000},
+        "overrides": {"random_steps": 100, "encoder_pool": "mean"}}})).cells()
+    assert {c.method: dict(c.overrides) for c in cells} == {"sac": {"random_steps": 100, "hidden": [16, 16]},
+                                                            "ppo": {}}
 
 
 def test_unknown_scale_and_unreadable_files(tmp_path):

@@ -78,3 +78,11 @@ def test_a_lilac_run_older_than_the_recommended_defaults_reads_as_it_was_trained
     recommended = dataclasses.asdict(resolve_config("lilac/SawyerReach-v0", "lilac"))
     assert {k: recommended[k] for k in LILACConfig.PREDATED} == {
         "standardize_obs": True, "rl_episodes": 64, "encoder_pool": "attention", "train_latent": "mean"}
+
+
+def test_a_resume_from_python_refuses_a_preset_too(tmp_path):
+    from lilac.train import train
+
+    with pytest.raises(RunError, match="a resumed run keeps those it was trained with"):
+        train(RunSpec(env_id="lilac/PointReach-v0", algo="lilac", out=tmp_path / "run", preset="paper"),
+              resume=True)

@@ -83,8 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     train.add_argument("--no-tensorboard", action="store_true", help="write no TensorBoard scalars")
     hyper = train.add_argument_group(
-        "hyperparameters", "defaults are the algorithm's, then the environment's Appendix B preset "
-                           "(print them with `lilac config ENV --algo ALGO`)")
+        "hyperparameters", "defaults are the algorithm's, then the environment's Appendix B entry, then "
+                           "--preset (print them with `lilac config ENV --algo ALGO`)")
     for name, per_algo in _field_table().items():
         hyper.add_argument(f"--{name.replace('_', '-')}", dest=f"hp_{name}", default=None, metavar="V",
                            help=_describe(per_algo))
@@ -182,9 +182,6 @@ def _train(args: argparse.Namespace) -> int:
     from lilac.train import train
 
     algorithm(args.algo)
-    if args.resume and args.preset != "default":
-        raise ValueError(f"--preset {args.preset} chooses a new run's hyperparameters; a resumed run keeps "
-                         f"those it was trained with, so leave --preset out with --resume")
     out = args.out or Path("runs") / f"{args.env_id.replace('/', '_')}-{args.algo}-s{args.seed}"
     spec = RunSpec(env_id=args.env_id, algo=args.algo, seed=args.seed, total_steps=args.total_steps, out=out,
                    env_kwargs=args.env_kwargs, overrides=hyperparameter_overrides(args),

@@ -9,13 +9,14 @@ A file (see ``experiments/figure4.toml``) has these keys; anything else is refus
 - ``[environments.NAME]``: ``id`` (a registered Gymnasium id), ``kwargs`` (the environment's keyword
   arguments, as ``--env-kwargs`` takes them), ``steps`` (environment steps per run, one entry per scale,
   e.g. ``{quick = 30000, paper = 1000000}``), and optionally ``imports`` (modules that register the id,
-  as ``--import``) and ``segment_steps`` (episodes cut from a never-ending environment, as
-  ``--segment-steps``) and ``overrides`` (hyperparameters every method takes on this environment, under the
-  method's own: network sizes for a cheap task). ``NAME`` is the folder the cells go in.
-- ``[methods.NAME]``: ``algo`` (one of ``lilac train --algo``), ``preset`` (as ``--preset``: ``default`` or
-  ``paper``), ``overrides`` (hyperparameters over the algorithm's defaults, the environment's Appendix B
-  entry and the preset), and optionally ``steps`` (per scale,
-  replacing every environment's budget: PPO's on-policy budget) and ``environments`` (the environment names
+  as ``--import``), ``segment_steps`` (episodes cut from a never-ending environment, as
+  ``--segment-steps``) and ``overrides`` (hyperparameters every method on this environment takes where
+  its algorithm has them, under the method's own: network sizes for a cheap task). ``NAME`` is the
+  folder the cells go in.
+- ``[methods.NAME]``: ``algo`` (one of ``lilac train --algo``), ``preset`` (as ``--preset``: ``default``
+  or ``paper``), ``overrides`` (hyperparameters over the algorithm's defaults, the environment's
+  Appendix B entry and the preset), and optionally ``steps`` (per scale, replacing every environment's
+  budget: PPO's on-policy budget) and ``environments`` (the environment names
   it runs on; default all).
 
 Each cell of the grid is an ordinary run folder, ``OUT/<environment>/<method>/s<seed>``.
@@ -70,13 +71,14 @@ class Cell:
     def folder(self, root: Path) -> Path:
         return Path(root) / self.environment / self.method / f"s{self.seed}"
 
-    def command(self, root: Path) -> str:
-        """The ``lilac train`` command that trains (or, with ``--resume``, continues) this cell alone."""
+    def command(self, root: Path, resume: bool = False) -> str:
+        """The ``lilac train`` command that trains (or, with ``resume``, continues) this cell alone; a resumed
+        run keeps the hyperparameters it was trained with, so its command names no preset."""
         import shlex
 
         parts = ["lilac", "train", self.env_id, "--algo", self.algo, "--seed", str(self.seed),
                  "--total-steps", str(self.total_steps), "--out", str(self.folder(root))]
-        if self.preset != "default":
+        if self.preset != "default" and not resume:
             parts += ["--preset", self.preset]
         if self.env_kwargs:
             parts += ["--env-kwargs", json.dumps(dict(self.env_kwargs))]
@@ -87,6 +89,8 @@ class Cell:
         for name, value in self.overrides.items():
             text = value if isinstance(value, str) else json.dumps(value)
             parts += [f"--{name.replace('_', '-')}", text]
+        if resume:
+            parts.append("--resume")
         return shlex.join(parts)
 
 
@@ -120,8 +124,11 @@ class Experiment:
 
 
 def cell_overrides(env: Mapping[str, Any], method: Mapping[str, Any]) -> dict[str, Any]:
-    """The environment's overrides under the method's: a method's own setting wins."""
-    return {**env.get("overrides", {}), **method.get("overrides", {})}
+    """The environment's overrides that the method's algorithm has (as an Appendix B entry serves each
+    algorithm), under the method's own: a method's setting wins."""
+    fields = ALGORITHMS[method["algo"]].config.__dataclass_fields__
+    shared = {name: value for name, value in env.get("overrides", {}).items() if name in fields}
+    return {**shared, **method.get("overrides", {})}
 
 
 def _refuse_unknown(table: Mapping[str, Any], allowed: set[str], where: str) -> None:
@@ -173,7 +180,10 @@ def _check_environment(name: str, env: Mapping[str, Any]) -> None:
         raise ExperimentError(f"unknown environment {env['id']!r} in {where}.id; "
                               f"lilac environments: {lilac_ids}")
     kwargs = dict(_table(env.get("kwargs", {}), f"{where}.kwargs"))
-    _table(env.get("overrides", {}), f"{where}.overrides")
+    known = set().union(*(a.config.__dataclass_fields__ for a in ALGORITHMS.values()))
+    unknown = sorted(set(_table(env.get("overrides", {}), f"{where}.overrides")) - known)
+    if unknown:
+        raise ExperimentError(f"{where}.overrides names hyperparameters no algorithm has: {unknown}")
     segment = env.get("segment_steps")
     if segment is not None and (isinstance(segment, bool) or not isinstance(segment, int) or segment <= 0):
         raise ExperimentError(f"{where}.segment_steps must be a positive whole number, got {segment!r}")

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from lilac.agents.config import with_overrides
-from lilac.agents.lilac import LILACAgent, LILACConfig
+from lilac.agents.lilac import ALGORITHM_1_SWITCHES, LILACAgent, LILACConfig
 from lilac.agents.ppo import PPOAgent, PPOConfig
 from lilac.agents.sac import SACAgent, SACConfig
 from lilac.agents.slac import SLACAgent, SLACConfig
@@ -46,7 +46,7 @@ PAPER_PRESETS: dict[str, dict[str, Any]] = {
 #: Named presets: per algorithm, the values laid over the environment's Appendix B entry.
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "default": {},
-    "paper": {"lilac": LILACConfig.PREDATED},
+    "paper": {"lilac": ALGORITHM_1_SWITCHES},
 }
 
 

@@ -264,7 +264,7 @@ def settings_beyond_defaults(run: Run) -> dict[str, Any]:
 
 def describe_settings(settings: Mapping[str, Any]) -> str:
     if not settings:
-        return "defaults (the Appendix B preset of its environment)"
+        return "defaults (its environment's Appendix B entry; LILAC's recommended switches)"
     return ", ".join(f"`{k}={json.dumps(v)}`" for k, v in sorted(settings.items()))
 
 

@@ -431,7 +431,7 @@ def dry_run(cells: list[Cell], root: Path, stream: Any = None) -> None:
     stream = stream or sys.stdout
     statuses = [cell_status(cell, root) for cell in cells]
     for cell, status in zip(cells, statuses):
-        command = cell.command(root) + (" --resume" if status == "partial" else "")
+        command = cell.command(root, resume=status == "partial")
         print(f"{cell.key} [{status}]: {command}", file=stream)
     counts = {s: statuses.count(s) for s in ("done", "partial", "new")}
     print(f"{len(cells)} cells: {counts['done']} done, {counts['partial']} to resume, "

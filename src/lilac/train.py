@@ -125,6 +125,9 @@ class Trainer:
 
     def __init__(self, spec: RunSpec, resume: bool = False):
         self.out = Path(spec.out)
+        if resume and spec.preset != "default":
+            raise RunError(f"preset {spec.preset!r} chooses a new run's hyperparameters; a resumed run keeps "
+                           f"those it was trained with, so leave the preset out of a resume")
         if resume:
             prepare_run_dir(self.out, resume)
             stored = read_config(self.out / "config.json")

@@ -75,6 +75,9 @@ from lilac.agents.normalization import RunningStandardizer, standardized
 from lilac.agents.replay import EpisodeBatch, EpisodeReplay
 from lilac.agents.sac import SACConfig, SoftActorCritic
 
+#: Algorithm 1's values of the switches the recommended configuration turns on (``--preset paper``).
+ALGORITHM_1_SWITCHES: dict[str, Any] = {"standardize_obs": False, "rl_episodes": 0, "encoder_pool": "mean",
+                                        "train_latent": "sample"}
 ACT_LATENT_CHOICES = ("mean", "sample")
 TRAIN_LATENT_CHOICES = ("sample", "mean", "prior")
 ENCODER_POOL_CHOICES = ("mean", "attention")
@@ -83,7 +86,8 @@ ENCODER_POOL_CHOICES = ("mean", "attention")
 @dataclass
 class LILACConfig(SACConfig):
     """LILAC hyperparameters: SAC's, plus the latent variable model's. The defaults are the configuration the
-    project recommends; ``--preset paper`` turns its four switches back to Algorithm 1's (``PREDATED``)."""
+    project recommends; ``--preset paper`` turns its four switches back to Algorithm 1's
+    (``ALGORITHM_1_SWITCHES``)."""
 
     standardize_obs: bool = hp(True, "actor and critic read observations in units of the running mean and "
                                      "spread of those lived so far (Algorithm 1: false)")
@@ -124,10 +128,9 @@ class LILACConfig(SACConfig):
 
     #: Earlier names of fields, which runs written under them are read with (``lilac.train``).
     RENAMED: ClassVar[dict[str, str]] = {"standardize_rl_obs": "standardize_obs"}
-    #: Algorithm 1's values of the switches the defaults turn on: what a run made before a field existed
-    #: did (see ``lilac.runconfig.with_current_defaults``), and what ``--preset paper`` sets.
-    PREDATED: ClassVar[dict[str, Any]] = {"standardize_obs": False, "rl_episodes": 0, "encoder_pool": "mean",
-                                          "train_latent": "sample"}
+    #: What a run made before a field existed did (see ``lilac.runconfig.with_current_defaults``): the four
+    #: switches the defaults turn on were Algorithm 1's then.
+    PREDATED: ClassVar[dict[str, Any]] = dict(ALGORITHM_1_SWITCHES)
 
     def __post_init__(self):
         super().__post_init__()
@@ -382,11 +385,11 @@ class LILACAgent(OffPolicyAgent):
         self.episode_pool = RunningPool()
         # The options, resolved once: where the RL batch comes from, what J_dec scores, which extra terms
         # join.
-        self.rl_episodes = self.uniform_episodes if config.rl_episodes else self.window_episodes
+        self.draw_rl_episodes = self.uniform_episodes if config.rl_episodes else self.window_episodes
         self.posterior_latents = (self.posterior_means if config.train_latent == "mean"
                                   else self.posterior_samples)
         self.window_latents = (self.acted_latents if config.train_latent == "prior"
-                               else lambda windows: self.posterior_latents(windows.episodes))
+                               else self.window_posterior_latents)
         self.decoder_loss = self.context_decoder_loss if config.decode_context else self.batch_decoder_loss
         self.extra_objectives = ({"predict_loss": (config.predict_weight, self.prediction_loss)}
                                  if config.predict_weight else {})
@@ -469,13 +472,12 @@ class LILACAgent(OffPolicyAgent):
         return posterior
 
     def update(self) -> dict[str, torch.Tensor]:
-        """One gradient step of Algorithm 1's inner loop, every loss from one forward pass."""
+        """One gradient step of Algorithm 1's inner loop: every loss, one backward pass, one Adam step."""
         beta1, beta2 = self.beta1(self.gradient_steps), self.beta2(self.gradient_steps)
-        windows = self.sample_windows()                  # consecutive episodes, each encoded: q(z | tau),
-                                                         # z ~ q
+        windows = self.sample_windows()                  # consecutive episodes, encoded: q(z|tau), z ~ q
         kl_loss = self.kl_loss(windows, beta2)           # J_KL: each posterior against the prior's prediction
         extra = {name: loss(windows) for name, (_, loss) in self.extra_objectives.items()}
-        rl = self.rl_episodes(windows)                   # the episodes J_dec, J_Q and J_pi draw from
+        rl = self.draw_rl_episodes(windows)              # the episodes J_dec, J_Q and J_pi draw from
         step = self.transition_batch(rl)                 # one batch of their transitions, each with its z
         decoder_loss = self.decoder_loss(rl, step)       # J_dec
         losses = self.rl_losses(rl, step, beta1)         # J_Q (beta1 of its gradient into q), J_pi, J_alpha
@@ -552,6 +554,9 @@ class LILACAgent(OffPolicyAgent):
                                                            self.generator))
         return RLEpisodes(episodes, *self.posterior_latents(episodes))
 
+    def window_posterior_latents(self, windows: Windows) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.posterior_latents(windows.episodes)
+
     @staticmethod
     def posterior_samples(episodes: EncodedEpisodes) -> tuple[torch.Tensor, torch.Tensor]:
         """Each episode's sample of q(z | tau) (Algorithm 1's), every episode eligible."""
@@ -612,13 +617,12 @@ class LILACAgent(OffPolicyAgent):
         z = rl.latents[step["episode"]]
         fixed = z.detach()
         obs, next_obs = self.rl_observation(step["obs"]), self.rl_observation(step["next_obs"])
+        state, next_state = torch.cat([obs, fixed], -1), torch.cat([next_obs, fixed], -1)
         critic_loss, q_mean = self.sac.critic_loss(torch.cat([obs, scale_gradient(z, beta1)], -1),
-                                                   step["action"], step["reward"], step["terminated"],
-                                                   torch.cat([next_obs, fixed], -1),
-                                                   torch.cat([next_obs, fixed], -1))
-        return {"critic_loss": critic_loss,
-                **self.sac.actor_losses(torch.cat([obs, fixed], -1), torch.cat([obs, fixed], -1)),
-                "q_mean": q_mean}
+                                                   step["action"], reward=step["reward"],
+                                                   terminated=step["terminated"], next_actor_obs=next_state,
+                                                   next_critic_obs=next_state)
+        return {"critic_loss": critic_loss, **self.sac.actor_losses(state, state), "q_mean": q_mean}
 
     def episode_log(self) -> dict[str, float]:
         """The prior's predicted latent mean for the episode just played, and its posterior mean."""

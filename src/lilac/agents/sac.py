@@ -87,7 +87,7 @@ class SoftActorCritic(torch.nn.Module):
                 {"params": list(self.critic.parameters()), "lr": config.lr_critic},
                 {"params": [self.log_alpha], "lr": config.lr_alpha}]
 
-    def critic_loss(self, critic_obs: torch.Tensor, action: torch.Tensor, reward: torch.Tensor,
+    def critic_loss(self, critic_obs: torch.Tensor, action: torch.Tensor, *, reward: torch.Tensor,
                     terminated: torch.Tensor, next_actor_obs: torch.Tensor,
                     next_critic_obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """J_Q of one batch, and the batch's mean Q.
@@ -117,7 +117,8 @@ class SoftActorCritic(torch.nn.Module):
     def losses(self, obs: torch.Tensor, action: torch.Tensor, reward: torch.Tensor, next_obs: torch.Tensor,
                terminated: torch.Tensor) -> dict[str, torch.Tensor]:
         """J_Q, J_pi and J_alpha of one batch that actor and critics see alike (SAC's)."""
-        critic_loss, q_mean = self.critic_loss(obs, action, reward, terminated, next_obs, next_obs)
+        critic_loss, q_mean = self.critic_loss(obs, action, reward=reward, terminated=terminated,
+                                               next_actor_obs=next_obs, next_critic_obs=next_obs)
         return {"critic_loss": critic_loss, **self.actor_losses(obs, obs), "q_mean": q_mean}
 
     def update_targets(self) -> None:

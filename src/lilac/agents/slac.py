@@ -429,8 +429,10 @@ class SLACAgent(OffPolicyAgent):
         sac_batch = batch.rows(0, sac_rows)
         at = (torch.arange(sac_rows), sac_batch.position)            # each sequence's drawn transition
         after = (at[0], at[1] + 1)
-        critic_loss, q_mean = self.sac.critic_loss(z[at], sac_batch.action[at], sac_batch.reward[at],
-                                                   sac_batch.terminated, sac_batch.next_history, z[after])
+        critic_loss, q_mean = self.sac.critic_loss(z[at], sac_batch.action[at], reward=sac_batch.reward[at],
+                                                   terminated=sac_batch.terminated,
+                                                   next_actor_obs=sac_batch.next_history,
+                                                   next_critic_obs=z[after])
         losses = {"critic_loss": critic_loss, **self.sac.actor_losses(sac_batch.history, z[at]),
                   "q_mean": q_mean}
 
