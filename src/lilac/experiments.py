@@ -34,7 +34,7 @@ from typing import Any
 
 import gymnasium as gym
 
-from lilac.presets import ALGORITHMS, PRESETS, resolve_config
+from lilac.presets import ALGORITHMS, PRESETS, known_hyperparameters, resolve_config, taken_by
 
 TOP_KEYS = {"description", "seeds", "default_scale", "environments", "methods"}
 ENVIRONMENT_KEYS = {"id", "kwargs", "steps", "imports", "segment_steps", "overrides"}
@@ -126,9 +126,7 @@ class Experiment:
 def cell_overrides(env: Mapping[str, Any], method: Mapping[str, Any]) -> dict[str, Any]:
     """The environment's overrides that the method's algorithm has (as an Appendix B entry serves each
     algorithm), under the method's own: a method's setting wins."""
-    fields = ALGORITHMS[method["algo"]].config.__dataclass_fields__
-    shared = {name: value for name, value in env.get("overrides", {}).items() if name in fields}
-    return {**shared, **method.get("overrides", {})}
+    return {**taken_by(method["algo"], env.get("overrides", {})), **method.get("overrides", {})}
 
 
 def _refuse_unknown(table: Mapping[str, Any], allowed: set[str], where: str) -> None:
@@ -180,8 +178,7 @@ def _check_environment(name: str, env: Mapping[str, Any]) -> None:
         raise ExperimentError(f"unknown environment {env['id']!r} in {where}.id; "
                               f"lilac environments: {lilac_ids}")
     kwargs = dict(_table(env.get("kwargs", {}), f"{where}.kwargs"))
-    known = set().union(*(a.config.__dataclass_fields__ for a in ALGORITHMS.values()))
-    unknown = sorted(set(_table(env.get("overrides", {}), f"{where}.overrides")) - known)
+    unknown = sorted(set(_table(env.get("overrides", {}), f"{where}.overrides")) - known_hyperparameters())
     if unknown:
         raise ExperimentError(f"{where}.overrides names hyperparameters no algorithm has: {unknown}")
     segment = env.get("segment_steps")

@@ -73,20 +73,28 @@ def algorithm(name: str) -> Algorithm:
     return ALGORITHMS[name]
 
 
+def known_hyperparameters() -> set[str]:
+    """Every hyperparameter some algorithm has."""
+    return set().union(*(a.config.__dataclass_fields__ for a in ALGORITHMS.values()))
+
+
+def taken_by(algo: str, values: Mapping[str, Any]) -> dict[str, Any]:
+    """The entries of ``values`` that ``algo``'s config has: a setting shared by algorithms serves each."""
+    fields = algorithm(algo).config.__dataclass_fields__
+    return {name: value for name, value in values.items() if name in fields}
+
+
 def resolve_config(env_id: str, algo: str, overrides: Mapping[str, Any] | None = None,
                    preset: str = "default") -> Any:
     """The algorithm's defaults, the environment's Appendix B entry, then ``preset``, then ``overrides``."""
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; available: {sorted(PRESETS)}")
-    spec = algorithm(algo)
-    base = spec.config()
-    fields = set(base.__dataclass_fields__)
+    base = algorithm(algo).config()
     appendix_b = PAPER_PRESETS.get(env_id, {})
     # An entry serves every algorithm, each taking the fields it has; a field none has is a mistake.
-    known = set().union(*(a.config.__dataclass_fields__ for a in ALGORITHMS.values()))
-    if set(appendix_b) - known:
+    if set(appendix_b) - known_hyperparameters():
         raise ValueError(f"the Appendix B entry of {env_id} names hyperparameters no algorithm has: "
-                         f"{sorted(set(appendix_b) - known)}")
-    appendix_b = {k: v for k, v in appendix_b.items() if k in fields}
+                         f"{sorted(set(appendix_b) - known_hyperparameters())}")
+    appendix_b = taken_by(algo, appendix_b)
     return with_overrides(with_overrides(with_overrides(base, appendix_b), PRESETS[preset].get(algo, {})),
                           dict(overrides or {}))
