@@ -54,7 +54,9 @@ def test_scores_and_probabilities_follow_the_final_returns(tmp_path):
     assert env["improvement"]["lilac"]["oracle"]["point"] == 0.0
     text = (tmp_path / "r/report.md").read_text()
     assert "| Reach |" in text and "score of lilac" in text
-    assert "defaults (its environment's Appendix B entry" in text
+    assert "| Reach | lilac | lilac | 500 | 0, 1, 2 | defaults (its environment's Appendix B entry and the " \
+           "recommended switches) |" in text
+    assert "| Reach | sac | sac | 500 | 0, 1, 2 | defaults (its environment's Appendix B entry) |" in text
     for name in ("learning_curves.png", "learning_curves.svg"):
         assert (tmp_path / "r" / name).stat().st_size > 0
     curves = report["curves"]["Reach"]["lilac"]

@@ -262,9 +262,10 @@ def settings_beyond_defaults(run: Run) -> dict[str, Any]:
     return {k: v for k, v in current_hyperparameters(run).items() if defaults.get(k) != v}
 
 
-def describe_settings(settings: Mapping[str, Any]) -> str:
+def describe_settings(settings: Mapping[str, Any], algo: str) -> str:
     if not settings:
-        return "defaults (its environment's Appendix B entry; LILAC's recommended switches)"
+        switches = " and the recommended switches" if algo == "lilac" else ""
+        return f"defaults (its environment's Appendix B entry{switches})"
     return ", ".join(f"`{k}={json.dumps(v)}`" for k, v in sorted(settings.items()))
 
 
@@ -462,8 +463,9 @@ def markdown(root: Path, environments: Mapping[str, Any], unfinished: Sequence[R
               "| environment | method | algorithm | steps | seeds | settings |", "|---|---|---|---|---|---|"]
     for env, entry in environments.items():
         for method, stats in entry["methods"].items():
+            settings = describe_settings(stats["settings"], stats["algo"])
             lines.append(f"| {env} | {method} | {stats['algo']} | {stats['steps']:,} | "
-                         f"{', '.join(map(str, stats['seeds']))} | {describe_settings(stats['settings'])} |")
+                         f"{', '.join(map(str, stats['seeds']))} | {settings} |")
     if unfinished:
         folders = (str(r.folder.relative_to(root)) if r.folder.is_relative_to(root) else str(r.folder)
                    for r in unfinished)
