@@ -1,7 +1,10 @@
 """The README's Python examples run as written (the training example on a shorter budget)."""
 
+import json
 import re
 from pathlib import Path
+
+from lilac.report import format_interval
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -28,3 +31,46 @@ def test_the_wrapper_example_trains_and_resumes(tmp_path, monkeypatch):
     spec = namespace["RunSpec"](env_id=namespace["pendulum"], algo="lilac", total_steps=600, out=run)
     namespace["train"](spec, resume=True)
     assert len((run / "episodes.csv").read_text().splitlines()) == 1 + 3
+
+
+FIGURE4_REPORT = ROOT / "results/figure4-quick/report/report.json"
+DOMAINS = {"Sawyer Reaching": "SawyerReaching", "HalfCheetahVel": "HalfCheetahVel",
+           "HalfCheetahWindVel": "HalfCheetahWindVel", "MinitaurMass": "MinitaurMass",
+           "Open World": "OpenWorld"}
+
+
+def figure4_table() -> tuple[list[str], list[list[str]]]:
+    """The README's Figure 4 table: its header and its rows, footnote marks stripped."""
+    text = (ROOT / "README.md").read_text()
+    start = text.index("| domain | LILAC |")
+    lines = []
+    for line in text[start:].splitlines():
+        if not line.startswith("|"):
+            break
+        lines.append([re.sub(r"[¹²³⁴⁵]", "", c).strip() for c in line.strip("|").split("|")])
+    return lines[0], lines[2:]
+
+
+def as_number_text(cell: str) -> str:
+    return cell.replace("−", "-")
+
+
+def test_the_figure4_table_is_the_committed_report():
+    """Every number of the README's Figure 4 table is what `lilac report` wrote for that folder."""
+    report = json.loads(FIGURE4_REPORT.read_text())["environments"]
+    header, rows = figure4_table()
+    methods = {"LILAC": "lilac", "SAC": "sac", "oracle": "oracle", "SLAC": "slac", "PPO": "ppo"}
+    assert {r[0] for r in rows} == set(DOMAINS)
+    for row in rows:
+        entry = report[DOMAINS[row[0]]]
+        for column, cell in zip(header, row):
+            if column in methods:
+                m = entry["methods"][methods[column]]
+                assert as_number_text(cell) == format_interval(m["iqm"], *m["ci"]), (row[0], column)
+            elif column == "score":
+                score = entry["normalised_score"]["lilac"]
+                expected = "none" if score is None else format_interval(score["point"], *score["ci"])
+                assert as_number_text(cell).startswith(expected), (row[0], column)
+            elif column.startswith("P(LILAC run > SAC run)"):
+                p = entry["improvement"]["lilac"]["sac"]
+                assert cell == format_interval(p["point"], p["low"], p["high"]), (row[0], column)
