@@ -132,12 +132,13 @@ def test_a_users_environment_enters_a_grid_by_its_imports():
 
 def test_the_candidates_grid_parses_with_its_schedules():
     cells = load_experiment(ROOT / "experiments/lilac-candidates.toml").cells("screen")
-    assert len(cells) == 6 * 5 * 3 + 5 * 3 + 3 * 3  # J_pred on five tasks, the filter on the 25-step three
+    assert len(cells) == 6 * 5 * 3 + 5 * 3 + 5 * 3  # J_pred and the filter on every task but 150-step PointReach
     walk = next(c for c in cells if c.environment == "PointReach-25-walk")
     assert walk.env_kwargs["schedule"]["step_std"]["goal"] == [0.02, 0.02, 0.0]
     assert {c.overrides["beta2"] for c in cells if c.method == "lilac-r2"} == {"constant:1"}
     assert "PointReach-150" not in {c.environment for c in cells if c.method == "lilac-r1-pred"}
     filtered = [c for c in cells if c.method == "lilac-r1-filter"]
-    assert {c.environment for c in filtered} == {"PointReach-25", "PointReach-25-walk", "PointReach-25-jumps"}
+    assert {c.environment for c in filtered} == {"SawyerReaching", "HalfCheetahVel", "PointReach-25",
+                                                 "PointReach-25-walk", "PointReach-25-jumps"}
     assert all(c.overrides["filter_within_episode"] and c.overrides["filter_every"] == 5 for c in filtered)
     assert {c.total_steps for c in cells if c.environment == "SawyerReaching"} == {30_000}
