@@ -132,7 +132,7 @@ def test_a_users_environment_enters_a_grid_by_its_imports():
 
 def test_the_candidates_grid_parses_with_its_schedules():
     cells = load_experiment(ROOT / "experiments/lilac-candidates.toml").cells("screen")
-    assert len(cells) == 6 * 5 * 3 + 5 * 3 + 5 * 3  # J_pred and the filter on every task but 150-step PointReach
+    assert len(cells) == 6 * 5 * 3 + 5 * 3 + 5 * 3  # J_pred and the filter: every task but PointReach-150
     walk = next(c for c in cells if c.environment == "PointReach-25-walk")
     assert walk.env_kwargs["schedule"]["step_std"]["goal"] == [0.02, 0.02, 0.0]
     assert {c.overrides["beta2"] for c in cells if c.method == "lilac-r2"} == {"constant:1"}

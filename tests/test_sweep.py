@@ -194,3 +194,23 @@ def test_a_worker_that_dies_is_retried_and_the_other_cells_go_on(tmp_path):
     states = sweep(experiment, SweepOptions(out=tmp_path / "grid", jobs=2))
     assert states == {"reach/sac/s0": "done", "dies/sac/s0": "done"} and marker.exists()
     assert steps_logged(tmp_path / "grid/dies/sac/s0") == 200
+
+
+def test_a_cell_of_another_budget_is_continued_or_refused_never_started_over(tmp_path):
+    experiment = grid(tmp_path, methods=("sac",), seeds=(0, 1), steps=100)
+    sweep(experiment, SweepOptions(out=tmp_path / "grid", jobs=2))
+    (tmp_path / "grid/reach/sac/s1/checkpoint.pt").unlink()  # committed: its log alone
+    committed = (tmp_path / "grid/reach/sac/s1/episodes.csv").read_bytes()
+    longer = grid(tmp_path, methods=("sac",), seeds=(0, 1), steps=200)
+    assert sweep(longer, SweepOptions(out=tmp_path / "grid", jobs=1)) == {"reach/sac/s0": "done",
+                                                                        "reach/sac/s1": "failed"}
+    hand = rows(by_hand(tmp_path, "sac", 0))
+    assert rows(tmp_path / "grid/reach/sac/s0") == hand  # continued exactly
+    error = json.loads((tmp_path / "grid/sweep.json").read_text())["cells"]["reach/sac/s1"]["error"]
+    assert "a finished run of 100 steps and no checkpoint" in error and "its own --out" in error
+    assert (tmp_path / "grid/reach/sac/s1/episodes.csv").read_bytes() == committed
+    assert sweep(longer, SweepOptions(out=tmp_path / "grid", jobs=1))["reach/sac/s0"] == "done"
+    assert sweep(experiment, SweepOptions(out=tmp_path / "grid", jobs=1))["reach/sac/s0"] == "failed"
+    error = json.loads((tmp_path / "grid/sweep.json").read_text())["cells"]["reach/sac/s0"]["error"]
+    assert "a run continued to 200 steps, not the 100 this scale asks" in error
+    assert rows(tmp_path / "grid/reach/sac/s0") == hand

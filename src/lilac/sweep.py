@@ -123,6 +123,37 @@ def identity_mismatch(cell: Cell, root: Path) -> str | None:
     return f"{folder} holds another run than the grid's cell ({describe_differences(stored, expected)})"
 
 
+def budget_conflict(cell: Cell, root: Path) -> str | None:
+    """Why training ``cell`` would lose the run of another budget in its folder, or None.
+
+    A shorter run with a checkpoint is continued to the cell's steps (exactly, as ``--resume`` with a longer
+    ``--total-steps``). A finished shorter run without one would start over, and a longer run, or one
+    continued past the cell's steps, would be taken for the cell's."""
+    folder = cell.folder(root)
+    try:
+        budget = int(json.loads((folder / "config.json").read_text())["total_steps"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None  # no readable budget: identity_mismatch names what is wrong with the folder
+    reached = steps_logged(folder)
+    if budget > cell.total_steps:
+        what = f"a run of {budget:,} steps"
+    elif episodes_past(folder, cell.total_steps) > 1:
+        what = f"a run continued to {reached:,} steps"
+    elif budget <= reached < cell.total_steps and not (folder / "checkpoint.pt").exists():
+        what = f"a finished run of {budget:,} steps and no checkpoint to continue it from"
+    else:
+        return None
+    return (f"{folder} holds {what}, not the {cell.total_steps:,} this scale asks: "
+            f"sweep each scale into its own --out")
+
+
+def episodes_past(folder: Path, steps: int) -> int:
+    """Rows of ``folder/episodes.csv`` at or past ``steps`` environment steps (a run of ``steps`` has one)."""
+    with open(folder / "episodes.csv", newline="") as handle:
+        logged = [row.get("env_steps") for row in csv.DictReader(handle)]
+    return sum(1 for value in logged if value and value.isdigit() and int(value) >= steps)
+
+
 @contextlib.contextmanager
 def cell_lock(folder: Path) -> Iterator[None]:
     """Hold ``folder/.lock`` exclusively, waiting for any other process that trains this cell."""
@@ -456,7 +487,7 @@ def sweep(experiment: Experiment, options: SweepOptions, stream: Any = None) -> 
     todo = []
     for cell in cells:
         status = cell_status(cell, root)
-        mismatch = identity_mismatch(cell, root) if status != "new" else None
+        mismatch = (identity_mismatch(cell, root) or budget_conflict(cell, root)) if status != "new" else None
         if mismatch:
             states[cell.key] = "failed"
             state.set(cell, state="failed", error=mismatch)
