@@ -56,17 +56,24 @@ class SweepOptions:
     checkpoint_interval_s: float = 120.0
 
 
-def steps_logged(folder: Path) -> int:
-    """Environment steps of the last complete row of ``folder/episodes.csv`` (0 when there is none)."""
+def env_steps_logged(folder: Path) -> list[int]:
+    """Environment steps of each complete row of ``folder/episodes.csv`` (none when there is no log)."""
     try:
         with open(folder / "episodes.csv", newline="") as handle:
             rows = list(csv.DictReader(handle))
     except FileNotFoundError:
-        return 0
-    for row in reversed(rows):
+        return []
+    logged = []
+    for row in rows:
         with contextlib.suppress(KeyError, TypeError, ValueError):
-            return int(row["env_steps"])
-    return 0
+            logged.append(int(row["env_steps"]))
+    return logged
+
+
+def steps_logged(folder: Path) -> int:
+    """Environment steps of the last complete row of ``folder/episodes.csv`` (0 when there is none)."""
+    logged = env_steps_logged(folder)
+    return logged[-1] if logged else 0
 
 
 def wall_time_logged(folder: Path) -> float | None:
@@ -129,15 +136,18 @@ def budget_conflict(cell: Cell, root: Path) -> str | None:
     A shorter run with a checkpoint is continued to the cell's steps (exactly, as ``--resume`` with a longer
     ``--total-steps``). A finished shorter run without one would start over, and a longer run, or one
     continued past the cell's steps, would be taken for the cell's."""
+    from lilac.runconfig import RunError, read_config
+
     folder = cell.folder(root)
     try:
-        budget = int(json.loads((folder / "config.json").read_text())["total_steps"])
-    except (OSError, ValueError, KeyError, TypeError):
+        budget = int(read_config(folder / "config.json")["total_steps"])
+    except (RunError, KeyError, TypeError, ValueError):
         return None  # no readable budget: identity_mismatch names what is wrong with the folder
-    reached = steps_logged(folder)
+    logged = env_steps_logged(folder)
+    reached = logged[-1] if logged else 0
     if budget > cell.total_steps:
         what = f"a run of {budget:,} steps"
-    elif episodes_past(folder, cell.total_steps) > 1:
+    elif sum(steps >= cell.total_steps for steps in logged) > 1:  # a run of the cell's steps has one such row
         what = f"a run continued to {reached:,} steps"
     elif budget <= reached < cell.total_steps and not (folder / "checkpoint.pt").exists():
         what = f"a finished run of {budget:,} steps and no checkpoint to continue it from"
@@ -145,13 +155,6 @@ def budget_conflict(cell: Cell, root: Path) -> str | None:
         return None
     return (f"{folder} holds {what}, not the {cell.total_steps:,} this scale asks: "
             f"sweep each scale into its own --out")
-
-
-def episodes_past(folder: Path, steps: int) -> int:
-    """Rows of ``folder/episodes.csv`` at or past ``steps`` environment steps (a run of ``steps`` has one)."""
-    with open(folder / "episodes.csv", newline="") as handle:
-        logged = [row.get("env_steps") for row in csv.DictReader(handle)]
-    return sum(1 for value in logged if value and value.isdigit() and int(value) >= steps)
 
 
 @contextlib.contextmanager
