@@ -403,3 +403,24 @@ def test_j_pred_decodes_each_scored_episode_with_the_prior_prediction_and_reache
     assert "predict_loss" in metrics and torch.isfinite(metrics["predict_loss"])
     plain = _lived_agent(8, 6, lambda episode, step, rng: rng.normal(size=3) + episode, window_length=2)
     assert "predict_loss" not in plain.update()
+
+
+@pytest.mark.parametrize("trains_decoder", [True, False])
+def test_j_pred_through_a_frozen_decoder_trains_the_prior_and_encoder_only(trains_decoder):
+    """predict_trains_decoder=False: the same J_pred value, whose gradient reaches the prior and the encoder
+    but none of the decoder's weights, which J_dec still trains."""
+    agent = _lived_agent(8, 6, lambda episode, step, rng: rng.normal(size=3) + episode,
+                         reward=lambda rng: float(rng.normal()), predict_weight=1.0, window_length=2,
+                         predict_trains_decoder=trains_decoder)
+    batch, span = agent.replay.sample_windows(2, 2, agent.generator, agent.config.context_steps)
+    windows = Windows(agent.encode(batch), 2, span, burn_in=0)
+    torch.manual_seed(3)
+    loss = agent.prediction_loss(windows)
+    agent.config.predict_trains_decoder = True
+    torch.manual_seed(3)
+    torch.testing.assert_close(loss, agent.prediction_loss(windows))
+    loss.backward()
+    for module in (agent.prior, agent.encoder):
+        assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in module.parameters())
+    reached = [p.grad is not None and bool(p.grad.abs().sum() > 0) for p in agent.decoder.parameters()]
+    assert all(reached) if trains_decoder else not any(reached)

@@ -50,7 +50,8 @@ Options off by default:
   the stored state (older weights, older posteriors) is rewritten first (R2D2's burn-in).
 - ``decode_context``: J_dec scores every context transition of the RL episodes, not the SAC batch's.
 - ``predict_weight``: J_pred, the decoder scoring each episode with the prior's prediction from the one
-  before.
+  before; with ``predict_trains_decoder=False`` through a frozen decoder, training only the prior and the
+  encoder.
 - ``filter_within_episode``: every ``filter_every`` steps the partial episode's posterior is fused with the
   prior (a product of Gaussians, a heuristic: q was trained towards the prior, so the prior counts twice).
 """
@@ -114,6 +115,8 @@ class LILACConfig(SACConfig):
     predict_weight: float = hp(0.0, "weight of J_pred: the decoder scores each scored episode's context "
                                     "transitions with a sample of the prior's prediction from the previous "
                                     "posterior (0: off, Algorithm 1)")
+    predict_trains_decoder: bool = hp(True, "J_pred's gradient trains the decoder too (false: it reaches "
+                                            "only the prior and the encoder, through a frozen decoder)")
     rl_episodes: int = hp(64, "episodes drawn uniformly from the replay for J_Q, J_pi and J_dec (0: the "
                               "windows' episodes, Algorithm 1's)")
     beta1: str = hp("step:10000:0:1", "weight of J_Q's gradient into the encoder, by gradient step")
@@ -232,10 +235,16 @@ class Decoder(nn.Module):
         """The predicted mean of the standardised (s' - s, r) given the standardised (s, a) and z."""
         return self.net(torch.cat([inputs, z], dim=-1))
 
-    def negative_log_likelihood(self, inputs: torch.Tensor, z: torch.Tensor,
-                                target: torch.Tensor) -> torch.Tensor:
-        """Per transition, up to a constant: -log p(target | inputs; z), with ``target`` standardised."""
-        return 0.5 * (self(inputs, z) - target).pow(2).sum(-1)
+    def negative_log_likelihood(self, inputs: torch.Tensor, z: torch.Tensor, target: torch.Tensor,
+                                frozen: bool = False) -> torch.Tensor:
+        """Per transition, up to a constant: -log p(target | inputs; z), with ``target`` standardised.
+        ``frozen``: the gradient reaches the inputs and z but not the decoder's weights."""
+        if frozen:
+            weights = {name: w.detach() for name, w in self.named_parameters()}
+            mean = torch.func.functional_call(self, weights, (inputs, z))
+        else:
+            mean = self(inputs, z)
+        return 0.5 * (mean - target).pow(2).sum(-1)
 
 
 class TransitionScales:
@@ -528,7 +537,9 @@ class LILACAgent(OffPolicyAgent):
         The observation overshooting of PlaNet (Hafner et al., 2019) across episodes: unlike J_dec, whose
         latent has seen the very path it decodes, the prediction has not, so only what carries over from one
         episode to the next (the task) pays; its gradient reaches the prior and, through the prior's input,
-        the previous episode's encoder."""
+        the previous episode's encoder. Trained by it too, the decoder is asked to fit a latent that misses
+        the episode's task, so to lean on the states instead of z; ``predict_trains_decoder=False`` keeps
+        J_pred's gradient out of it."""
         episodes = windows.episodes
         predicted, _ = self.prior(windows.per_window(episodes.z)[:, :-1], windows.start)
         z_next = windows.scored_predictions(predicted).rsample()
@@ -537,7 +548,8 @@ class LILACAgent(OffPolicyAgent):
         nll = self.decoder.negative_log_likelihood(
             self.scales.decoder_input(windows.scored(episodes.transitions)),
             z_next.unsqueeze(2).expand(-1, -1, steps, -1),
-            self.scales.target(windows.scored(episodes.targets)))
+            self.scales.target(windows.scored(episodes.targets)),
+            frozen=not self.config.predict_trains_decoder)
         return (nll * mask).sum() / mask.sum()
 
     def window_episodes(self, windows: Windows) -> RLEpisodes:
