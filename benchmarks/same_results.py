@@ -58,8 +58,8 @@ LILAC_OPTIONS = {
     "uniform-episodes": {"rl_episodes": 4, "train_latent": "mean", "standardize_obs": True,
                          "encoder_pool": "attention", "prior_burn_in": 1, "beta2": "constant:1"},
     "prior-latent": {"train_latent": "prior", "prior_burn_in": 1, "encoder_pool_hidden": [8]},
-    "context-and-prediction": {"decode_context": True, "predict_weight": 1.0, "filter_within_episode": True,
-                               "filter_every": 5, "act_latent": "sample", "beta1": "constant:0.5"},
+    "context-and-filter": {"decode_context": True, "filter_within_episode": True, "filter_every": 5,
+                           "act_latent": "sample", "beta1": "constant:0.5"},
 }
 
 

@@ -132,16 +132,10 @@ def test_a_users_environment_enters_a_grid_by_its_imports():
 
 def test_the_candidates_grid_parses_with_its_schedules():
     cells = load_experiment(ROOT / "experiments/lilac-candidates.toml").cells("screen")
-    # J_pred and the filter on five tasks; J_pred at 0.3 and through a frozen decoder on two.
-    assert len(cells) == 6 * 5 * 3 + 5 * 3 + 5 * 3 + 2 * 3 + 2 * 3
+    assert len(cells) == 6 * 5 * 3 + 5 * 3  # the filter on five tasks
     walk = next(c for c in cells if c.environment == "PointReach-25-walk")
     assert walk.env_kwargs["schedule"]["step_std"]["goal"] == [0.02, 0.02, 0.0]
     assert {c.overrides["beta2"] for c in cells if c.method == "lilac-r2"} == {"constant:1"}
-    assert "PointReach-150" not in {c.environment for c in cells if c.method == "lilac-r1-pred"}
-    assert {c.overrides["predict_weight"] for c in cells if c.method == "lilac-r1-pred-0.3"} == {0.3}
-    frozen = [c for c in cells if c.method == "lilac-r1-pred-frozen"]
-    assert {(c.overrides["predict_weight"], c.overrides["predict_trains_decoder"]) for c in frozen} \
-        == {(1.0, False)}
     filtered = [c for c in cells if c.method == "lilac-r1-filter"]
     assert {c.environment for c in filtered} == {"SawyerReaching", "HalfCheetahVel", "PointReach-25",
                                                  "PointReach-25-walk", "PointReach-25-jumps"}

@@ -49,9 +49,6 @@ Options off by default:
 - ``prior_burn_in`` B: each window runs the current LSTM over B more episodes before its scored ones, so
   the stored state (older weights, older posteriors) is rewritten first (R2D2's burn-in).
 - ``decode_context``: J_dec scores every context transition of the RL episodes, not the SAC batch's.
-- ``predict_weight``: J_pred, the decoder scoring each episode with the prior's prediction from the one
-  before; with ``predict_trains_decoder=False`` through a frozen decoder, training only the prior and the
-  encoder.
 - ``filter_within_episode``: every ``filter_every`` steps the partial episode's posterior is fused with the
   prior (a product of Gaussians, a heuristic: q was trained towards the prior, so the prior counts twice).
 """
@@ -112,11 +109,6 @@ class LILACConfig(SACConfig):
     context_steps: int = hp(32, "transitions drawn from each sampled episode for the inference network")
     decode_context: bool = hp(False, "J_dec on every context transition of the sampled episodes, not the SAC "
                                      "batch's")
-    predict_weight: float = hp(0.0, "weight of J_pred: the decoder scores each scored episode's context "
-                                    "transitions with a sample of the prior's prediction from the previous "
-                                    "posterior (0: off, Algorithm 1)")
-    predict_trains_decoder: bool = hp(True, "J_pred's gradient trains the decoder too (false: it reaches "
-                                            "only the prior and the encoder, through a frozen decoder)")
     rl_episodes: int = hp(64, "episodes drawn uniformly from the replay for J_Q, J_pi and J_dec (0: the "
                               "windows' episodes, Algorithm 1's)")
     beta1: str = hp("step:10000:0:1", "weight of J_Q's gradient into the encoder, by gradient step")
@@ -141,7 +133,7 @@ class LILACConfig(SACConfig):
                                     "encoder_pool": ENCODER_POOL_CHOICES},
                      positive=("latent_dim", "prior_hidden", "episode_windows", "window_length",
                                "filter_every", "context_steps", "lr_encoder", "lr_decoder", "lr_prior"),
-                     non_negative=("prior_burn_in", "rl_episodes", "predict_weight"),
+                     non_negative=("prior_burn_in", "rl_episodes"),
                      widths=("encoder_hidden",), widths_or_empty=("encoder_pool_hidden", "decoder_hidden"))
         if self.rl_episodes and self.train_latent == "prior":
             raise ValueError("train_latent='prior' needs the windows' prior predictions, so rl_episodes "
@@ -235,16 +227,10 @@ class Decoder(nn.Module):
         """The predicted mean of the standardised (s' - s, r) given the standardised (s, a) and z."""
         return self.net(torch.cat([inputs, z], dim=-1))
 
-    def negative_log_likelihood(self, inputs: torch.Tensor, z: torch.Tensor, target: torch.Tensor,
-                                frozen: bool = False) -> torch.Tensor:
-        """Per transition, up to a constant: -log p(target | inputs; z), with ``target`` standardised.
-        ``frozen``: the gradient reaches the inputs and z but not the decoder's weights."""
-        if frozen:
-            weights = {name: w.detach() for name, w in self.named_parameters()}
-            mean = torch.func.functional_call(self, weights, (inputs, z))
-        else:
-            mean = self(inputs, z)
-        return 0.5 * (mean - target).pow(2).sum(-1)
+    def negative_log_likelihood(self, inputs: torch.Tensor, z: torch.Tensor,
+                                target: torch.Tensor) -> torch.Tensor:
+        """Per transition, up to a constant: -log p(target | inputs; z), with ``target`` standardised."""
+        return 0.5 * (self(inputs, z) - target).pow(2).sum(-1)
 
 
 class TransitionScales:
@@ -392,16 +378,13 @@ class LILACAgent(OffPolicyAgent):
         self.episode_state: tuple[torch.Tensor, torch.Tensor] | None = None
         self.z_act = torch.zeros(1, latent)
         self.episode_pool = RunningPool()
-        # The options, resolved once: where the RL batch comes from, what J_dec scores, which extra terms
-        # join.
+        # The options, resolved once: where the RL batch comes from, what J_dec scores.
         self.draw_rl_episodes = self.uniform_episodes if config.rl_episodes else self.window_episodes
         self.posterior_latents = (self.posterior_means if config.train_latent == "mean"
                                   else self.posterior_samples)
         self.window_latents = (self.acted_latents if config.train_latent == "prior"
                                else self.window_posterior_latents)
         self.decoder_loss = self.context_decoder_loss if config.decode_context else self.batch_decoder_loss
-        self.extra_objectives = ({"predict_loss": (config.predict_weight, self.prediction_loss)}
-                                 if config.predict_weight else {})
 
     # -- acting --------------------------------------------------------------------------------
     def begin_episode(self, obs: np.ndarray, info: dict[str, Any]) -> None:
@@ -485,20 +468,17 @@ class LILACAgent(OffPolicyAgent):
         beta1, beta2 = self.beta1(self.gradient_steps), self.beta2(self.gradient_steps)
         windows = self.sample_windows()                  # consecutive episodes, encoded: q(z|tau), z ~ q
         kl_loss = self.kl_loss(windows, beta2)           # J_KL: each posterior against the prior's prediction
-        extra = {name: loss(windows) for name, (_, loss) in self.extra_objectives.items()}
         rl = self.draw_rl_episodes(windows)              # the episodes J_dec, J_Q and J_pi draw from
         step = self.transition_batch(rl)                 # one batch of their transitions, each with its z
         decoder_loss = self.decoder_loss(rl, step)       # J_dec
         losses = self.rl_losses(rl, step, beta1)         # J_Q (beta1 of its gradient into q), J_pi, J_alpha
 
         total = losses["critic_loss"] + losses["actor_loss"] + losses["alpha_loss"] + decoder_loss + kl_loss
-        total = total + sum(weight * extra[name] for name, (weight, _) in self.extra_objectives.items())
         self.optimizer.zero_grad(set_to_none=True)
         total.backward()
         self.optimizer.step()
         self.sac.update_targets()
         self.gradient_steps += 1
-        losses.update({name: value.detach() for name, value in extra.items()})
         losses.update(decoder_loss=decoder_loss, kl=kl_loss,
                       posterior_std=windows.episodes.posterior.log_std.exp().mean().detach(),
                       beta1=torch.tensor(beta1), beta2=torch.tensor(beta2))
@@ -529,28 +509,6 @@ class LILACAgent(OffPolicyAgent):
                            for t in (posterior.mean, posterior.log_std)))
         lengths = windows.scored(windows.episodes.batch.lengths)
         return (kl_divergence(q, windows.scored_predictions(prior)) / lengths).mean()
-
-    def prediction_loss(self, windows: Windows) -> torch.Tensor:
-        """J_pred, per transition: how well a sample of the prior's prediction for each scored episode, made
-        from the previous episode's posterior sample, decodes that episode's context transitions.
-
-        The observation overshooting of PlaNet (Hafner et al., 2019) across episodes: unlike J_dec, whose
-        latent has seen the very path it decodes, the prediction has not, so only what carries over from one
-        episode to the next (the task) pays; its gradient reaches the prior and, through the prior's input,
-        the previous episode's encoder. Trained by it too, the decoder is asked to fit a latent that misses
-        the episode's task, so to lean on the states instead of z; ``predict_trains_decoder=False`` keeps
-        J_pred's gradient out of it."""
-        episodes = windows.episodes
-        predicted, _ = self.prior(windows.per_window(episodes.z)[:, :-1], windows.start)
-        z_next = windows.scored_predictions(predicted).rsample()
-        steps = episodes.batch.mask.shape[1]
-        mask = windows.scored(episodes.batch.mask)
-        nll = self.decoder.negative_log_likelihood(
-            self.scales.decoder_input(windows.scored(episodes.transitions)),
-            z_next.unsqueeze(2).expand(-1, -1, steps, -1),
-            self.scales.target(windows.scored(episodes.targets)),
-            frozen=not self.config.predict_trains_decoder)
-        return (nll * mask).sum() / mask.sum()
 
     def window_episodes(self, windows: Windows) -> RLEpisodes:
         """Algorithm 1's: the windows' own episodes."""
