@@ -214,6 +214,17 @@ def test_run_older_than_a_moved_default_resumes_with_its_earlier_value():
     assert with_current_defaults(given)["hyperparameters"]["decoder_std"] == 0.1
 
 
+def test_run_that_stored_a_retired_option_resumes_only_where_it_was_off():
+    older = {"env_id": "lilac/PointReach-v0", "algo": "lilac",
+             "hyperparameters": {"predict_weight": 0.0, "predict_trains_decoder": True}}
+    hyper = with_current_defaults(older)["hyperparameters"]
+    assert "predict_weight" not in hyper and hyper == with_current_defaults(
+        {**older, "hyperparameters": {}})["hyperparameters"]
+    used = {**older, "hyperparameters": {"predict_weight": 1.0}}
+    with pytest.raises(RunError, match=r"trained with predict_weight=1\.0, an option .* no longer has"):
+        with_current_defaults(used)
+
+
 def test_run_written_under_an_earlier_name_reads_in_todays():
     older = {"env_id": "lilac/PointReach-v0", "algo": "lilac",
              "hyperparameters": {"standardize_rl_obs": True}}

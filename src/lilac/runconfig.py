@@ -139,6 +139,16 @@ def import_factory(name: str) -> EnvFactory:
     return target
 
 
+def without_retired(stored: Mapping[str, Any], retired: Mapping[str, Any]) -> dict[str, Any]:
+    """``stored`` without the fields that left the code, each of which it must hold at the value that
+    trains as today's code does: a run that used a retired option cannot be continued by this version."""
+    for name, neutral in retired.items():
+        if name in stored and stored[name] != neutral:
+            raise ValueError(f"the run was trained with {name}={stored[name]!r}, an option this version of "
+                             f"lilac no longer has (it trains as {name}={neutral!r})")
+    return {name: value for name, value in stored.items() if name not in retired}
+
+
 def with_current_defaults(config: Mapping[str, Any]) -> dict[str, Any]:
     """A stored configuration in today's names (its config class's ``RENAMED``), with any hyperparameter
     it predates filled in with the behaviour the run was trained with: the field's default, or, where
@@ -147,6 +157,7 @@ def with_current_defaults(config: Mapping[str, Any]) -> dict[str, Any]:
         config_class = algorithm(config["algo"]).config
         renamed = getattr(config_class, "RENAMED", {})
         stored = {renamed.get(name, name): value for name, value in config["hyperparameters"].items()}
+        stored = without_retired(stored, getattr(config_class, "RETIRED", {}))
         earlier = {name: value for name, value in getattr(config_class, "PREDATED", {}).items()
                    if name not in stored}
         hyper = to_dict(resolve_config(config["env_id"], config["algo"], {**earlier, **stored}))

@@ -126,6 +126,9 @@ class LILACConfig(SACConfig):
     #: What a run made before a field existed did (see ``lilac.runconfig.with_current_defaults``): the four
     #: switches the defaults turn on were Algorithm 1's then.
     PREDATED: ClassVar[dict[str, Any]] = dict(ALGORITHM_1_SWITCHES)
+    #: Fields that left the code, each with the value under which a run trained as today's code trains:
+    #: J_pred, measured worse on every domain it ran on (docs/experiments.md; its last code is 4d25254).
+    RETIRED: ClassVar[dict[str, Any]] = {"predict_weight": 0.0, "predict_trains_decoder": True}
 
     def __post_init__(self):
         super().__post_init__()
