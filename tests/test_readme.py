@@ -39,10 +39,11 @@ DOMAINS = {"Sawyer Reaching": "SawyerReaching", "HalfCheetahVel": "HalfCheetahVe
            "Open World": "OpenWorld"}
 
 
-def figure4_table() -> tuple[list[str], list[list[str]]]:
-    """The README's Figure 4 table: its header and its rows, footnote marks stripped."""
+def readme_table(opening: str) -> tuple[list[str], list[list[str]]]:
+    """The README's table whose header starts with `opening`: its header and its rows, footnote marks
+    stripped."""
     text = (ROOT / "README.md").read_text()
-    start = text.index("| domain | LILAC |")
+    start = text.index(opening)
     lines = []
     for line in text[start:].splitlines():
         if not line.startswith("|"):
@@ -58,7 +59,7 @@ def as_number_text(cell: str) -> str:
 def test_the_figure4_table_is_the_committed_report():
     """Every number of the README's Figure 4 table is what `lilac report` wrote for that folder."""
     report = json.loads(FIGURE4_REPORT.read_text())["environments"]
-    header, rows = figure4_table()
+    header, rows = readme_table("| domain | LILAC |")
     methods = {"LILAC": "lilac", "SAC": "sac", "oracle": "oracle", "SLAC": "slac", "PPO": "ppo"}
     assert {r[0] for r in rows} == set(DOMAINS)
     for row in rows:
@@ -74,3 +75,23 @@ def test_the_figure4_table_is_the_committed_report():
             elif column.startswith("P(LILAC run > SAC run)"):
                 p = entry["improvement"]["lilac"]["sac"]
                 assert cell == format_interval(p["point"], p["low"], p["high"]), (row[0], column)
+
+
+FIGURE5_REPORT = ROOT / "results/figure5-quick/report/report.json"
+
+
+def test_the_figure5_table_is_the_committed_report():
+    """Every number of the README's Figure 5 table is what `lilac report` wrote for the rate sweep."""
+    report = json.loads(FIGURE5_REPORT.read_text())
+    environment_of_rate = {f"{rate:g}": name for name, rate in report["rates"].items()}
+    header, rows = readme_table("| rate (radians per episode) |")
+    assert {r[0] for r in rows} == set(environment_of_rate)
+    for row in rows:
+        entry = report["environments"][environment_of_rate[row[0]]]
+        for column, cell in zip(header[1:], row[1:]):
+            if column == "P(LILAC run > SAC run)":
+                p = entry["improvement"]["lilac"]["sac"]
+                assert cell == format_interval(p["point"], p["low"], p["high"]), (row[0], column)
+            else:
+                m = entry["methods"][{"LILAC": "lilac", "SAC": "sac"}[column]]
+                assert as_number_text(cell) == format_interval(m["iqm"], *m["ci"]), (row[0], column)
