@@ -56,25 +56,36 @@ def as_number_text(cell: str) -> str:
     return cell.replace("−", "-")
 
 
+METHODS = {"LILAC": "lilac", "SAC": "sac", "oracle": "oracle", "SLAC": "slac", "PPO": "ppo"}
+
+
+def reported_cell(column: str, entry: dict) -> str | None:
+    """What `lilac report` wrote for one environment under a README column: a method's IQM and
+    interval, or the probability that LILAC improves on SAC; None for any other column."""
+    if column in METHODS:
+        m = entry["methods"][METHODS[column]]
+        return format_interval(m["iqm"], *m["ci"])
+    if column.startswith("P(LILAC run > SAC run)"):
+        p = entry["improvement"]["lilac"]["sac"]
+        return format_interval(p["point"], p["low"], p["high"])
+    return None
+
+
 def test_the_figure4_table_is_the_committed_report():
     """Every number of the README's Figure 4 table is what `lilac report` wrote for that folder."""
     report = json.loads(FIGURE4_REPORT.read_text())["environments"]
     header, rows = readme_table("| domain | LILAC |")
-    methods = {"LILAC": "lilac", "SAC": "sac", "oracle": "oracle", "SLAC": "slac", "PPO": "ppo"}
     assert {r[0] for r in rows} == set(DOMAINS)
     for row in rows:
         entry = report[DOMAINS[row[0]]]
         for column, cell in zip(header, row):
-            if column in methods:
-                m = entry["methods"][methods[column]]
-                assert as_number_text(cell) == format_interval(m["iqm"], *m["ci"]), (row[0], column)
+            expected = reported_cell(column, entry)
+            if expected is not None:
+                assert as_number_text(cell) == expected, (row[0], column)
             elif column == "score":
                 score = entry["normalised_score"]["lilac"]
                 expected = "none" if score is None else format_interval(score["point"], *score["ci"])
                 assert as_number_text(cell).startswith(expected), (row[0], column)
-            elif column.startswith("P(LILAC run > SAC run)"):
-                p = entry["improvement"]["lilac"]["sac"]
-                assert cell == format_interval(p["point"], p["low"], p["high"]), (row[0], column)
 
 
 FIGURE5_REPORT = ROOT / "results/figure5-quick/report/report.json"
@@ -89,9 +100,4 @@ def test_the_figure5_table_is_the_committed_report():
     for row in rows:
         entry = report["environments"][environment_of_rate[row[0]]]
         for column, cell in zip(header[1:], row[1:]):
-            if column == "P(LILAC run > SAC run)":
-                p = entry["improvement"]["lilac"]["sac"]
-                assert cell == format_interval(p["point"], p["low"], p["high"]), (row[0], column)
-            else:
-                m = entry["methods"][{"LILAC": "lilac", "SAC": "sac"}[column]]
-                assert as_number_text(cell) == format_interval(m["iqm"], *m["ci"]), (row[0], column)
+            assert as_number_text(cell) == reported_cell(column, entry), (row[0], column)
