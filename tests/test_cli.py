@@ -21,6 +21,14 @@ def test_help_lists_every_option_with_default(capsys):
     assert "default" in text and "(default: None)" not in text
 
 
+@pytest.mark.parametrize("command", ["train", "plot", "evaluate", "config", "envs", "sweep", "report"])
+def test_help_prints_its_text_as_written(command, capsys):
+    # argparse %-formats option help but prints a description verbatim: an escaped "%%" shows.
+    with pytest.raises(SystemExit):
+        main([command, "--help"])
+    assert "%%" not in capsys.readouterr().out
+
+
 def test_config_help_and_unknown_environment(capsys):
     with pytest.raises(SystemExit):
         main(["config", "--help"])

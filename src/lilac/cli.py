@@ -152,7 +152,7 @@ def build_parser() -> argparse.ArgumentParser:
     report = commands.add_parser(
         "report", help="statistics and figures of a folder of runs (a sweep's, or any)",
         formatter_class=_HelpFormatter,
-        description="IQM of the final returns with 95%% stratified-bootstrap intervals (rliable), "
+        description="IQM of the final returns with 95% stratified-bootstrap intervals (rliable), "
                     "the normalised score (LILAC - SAC) / (oracle - SAC), the probability that LILAC "
                     "improves on each baseline, and learning curves with interval bands: report.md, "
                     "report.json and figures.")
