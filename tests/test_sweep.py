@@ -135,6 +135,36 @@ def test_kill_9_of_the_sweep_leaves_every_cell_resumable(tmp_path):
     assert rows(folder) == rows(by_hand(tmp_path, "sac", 0, steps=600))
 
 
+@pytest.mark.parametrize("backend", ["local", "ray"])
+def test_a_cell_another_process_trains_is_passed_over_then_waited_for(tmp_path, backend):
+    """A sweep over a folder another sweep is training trains the free cells first, and takes up the held
+    one when its holder lets go."""
+    if backend == "ray":
+        pytest.importorskip("ray")
+    import fcntl
+    import threading
+
+    experiment = grid(tmp_path, methods=("sac",), seeds=(0, 1))
+    out = tmp_path / "grid"
+    held, free = out / "reach/sac/s0", out / "reach/sac/s1"
+    held.mkdir(parents=True)
+    states = {}
+    with open(held / ".lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # as the worker of another sweep training the cell holds it
+        thread = threading.Thread(
+            target=lambda: states.update(sweep(experiment, SweepOptions(out=out, jobs=1, backend=backend))))
+        thread.start()
+        deadline = time.monotonic() + 120
+        while steps_logged(free) < 200 and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert steps_logged(free) == 200 and not (held / "episodes.csv").exists()
+        time.sleep(1.0)
+        assert thread.is_alive()  # waiting for the held cell
+    thread.join(timeout=120)
+    assert states == {"reach/sac/s0": "done", "reach/sac/s1": "done"}
+    assert rows(held) == rows(by_hand(tmp_path, "sac", 0))
+
+
 def test_cli_errors_are_one_line(tmp_path, capsys):
     path = write_grid(tmp_path, methods=("sac",), seeds=(0,))
     bad = tmp_path / "bad.toml"

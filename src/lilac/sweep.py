@@ -9,8 +9,9 @@ killing it) loses at most each running cell's work since its last checkpoint: th
 the grid.
 
 A cell is trained by at most one process at a time: its worker holds an exclusive lock on
-``<cell>/.lock`` while it trains, so a second sweep over the same folder waits for the first's cell
-rather than corrupting it.
+``<cell>/.lock`` while it trains. A sweep passes over the cells another process holds (a second sweep over
+the same folder, on this machine or another that shares it), trains the free ones, and only then waits
+for the held ones, each of which it finds done or takes over where it stopped.
 """
 
 from __future__ import annotations
@@ -42,6 +43,10 @@ LOG_NAME = "train.log"
 
 class SweepError(RuntimeError):
     """A sweep that cannot start, with a one-line message for the user."""
+
+
+class CellHeld(Exception):
+    """Another process holds the cell's lock: it is training that cell now."""
 
 
 @dataclass(frozen=True)
@@ -158,11 +163,15 @@ def budget_conflict(cell: Cell, root: Path) -> str | None:
 
 
 @contextlib.contextmanager
-def cell_lock(folder: Path) -> Iterator[None]:
-    """Hold ``folder/.lock`` exclusively, waiting for any other process that trains this cell."""
+def cell_lock(folder: Path, wait: bool = True) -> Iterator[None]:
+    """Hold ``folder/.lock`` exclusively: wait for any other process that trains this cell, or, with
+    ``wait`` false, raise :class:`CellHeld` at once."""
     folder.mkdir(parents=True, exist_ok=True)
     with open(folder / ".lock", "w") as handle:
-        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise CellHeld(str(folder)) from None
         try:
             yield
         finally:
@@ -189,9 +198,10 @@ def output_to(path: Path) -> Iterator[None]:
             os.close(saved[1])
 
 
-def run_cell(cell: Mapping[str, Any], root: str, threads: int = 1,
-             checkpoint_interval_s: float = 120.0) -> dict:
-    """Train one cell to its steps (resuming it when its folder holds a run); the cell's outcome.
+def run_cell(cell: Mapping[str, Any], root: str, threads: int = 1, checkpoint_interval_s: float = 120.0,
+             wait_if_held: bool = True) -> dict:
+    """Train one cell to its steps (resuming it when its folder holds a run); the cell's outcome, whose
+    state is 'held' when another process trains the cell and ``wait_if_held`` is false.
 
     Runs in a worker (a pool process or a Ray task): every error is returned as the cell's, never raised,
     so that one failing cell leaves the grid going. A worker that dies mid-cell leaves a resumable folder.
@@ -199,17 +209,20 @@ def run_cell(cell: Mapping[str, Any], root: str, threads: int = 1,
     cell = Cell(**{**cell, "imports": tuple(cell.get("imports", ()))})
     folder = cell.folder(Path(root))
     try:
-        return train_cell(cell, Path(root), folder, threads, checkpoint_interval_s)
+        return train_cell(cell, Path(root), folder, threads, checkpoint_interval_s, wait_if_held)
+    except CellHeld:
+        return {"state": "held"}
     except OSError as error:  # the folder, its lock or its log (a full disk, a filesystem without locks)
         return {"state": "failed", "error": f"cannot prepare {folder}: {error.strerror or error}"}
 
 
-def train_cell(cell: Cell, root: Path, folder: Path, threads: int, checkpoint_interval_s: float) -> dict:
+def train_cell(cell: Cell, root: Path, folder: Path, threads: int, checkpoint_interval_s: float,
+               wait_if_held: bool) -> dict:
     from lilac.runconfig import RunError, RunSpec
     from lilac.train import train
 
     started = time.perf_counter()
-    with cell_lock(folder), output_to(folder.parent / f"{folder.name}.{LOG_NAME}"):
+    with cell_lock(folder, wait=wait_if_held), output_to(folder.parent / f"{folder.name}.{LOG_NAME}"):
         if cell_status(cell, root) == "done":
             return {"state": "done", "steps": steps_logged(folder), "wall_time_s": wall_time_logged(folder)}
         spec = RunSpec(env_id=cell.env_id, algo=cell.algo, seed=cell.seed, total_steps=cell.total_steps,
@@ -347,20 +360,22 @@ def run_local(cells: list[Cell], options: SweepOptions, on_result: Callable[[Cel
               on_start: Callable[..., None]) -> None:
     """Each cell on a pool of ``options.jobs`` processes, one at a time per process.
 
-    A worker that dies breaks the whole pool (``concurrent.futures`` fails every running cell with it): the
-    pool is then made anew and the cells it was running are queued again, to resume from their checkpoints,
-    each at most ``WORKER_RETRIES`` times."""
+    A cell another process holds goes to the back of the queue, to be waited for once the free cells are
+    taken. A worker that dies breaks the whole pool (``concurrent.futures`` fails every running cell with
+    it): the pool is then made anew and the cells it was running are queued again, to resume from their
+    checkpoints, each at most ``WORKER_RETRIES`` times."""
     jobs = min(options.jobs or os.cpu_count() or 1, len(cells))
     pool = new_pool(jobs)
     pending: dict[Future, Cell] = {}
     queue = list(cells)
+    held: set[str] = set()        # cells found held by another process: waited for when met again
     retries: dict[str, int] = {}
     try:
         while queue or pending:
             while queue and len(pending) < jobs:
                 cell = queue.pop(0)
                 future = pool.submit(run_cell, asdict(cell), str(options.out), options.threads,
-                                     options.checkpoint_interval_s)
+                                     options.checkpoint_interval_s, cell.key in held)
                 pending[future] = cell
                 on_start(cell)
             finished, _ = wait(pending, return_when=FIRST_COMPLETED)
@@ -373,7 +388,12 @@ def run_local(cells: list[Cell], options: SweepOptions, on_result: Callable[[Cel
                     if retries[cell.key] <= WORKER_RETRIES:
                         queue.insert(0, cell)
                         continue
-                on_result(cell, outcome(future.result))
+                result = outcome(future.result)
+                if result["state"] == "held":
+                    held.add(cell.key)
+                    queue.append(cell)
+                    continue
+                on_result(cell, result)
             if broken:
                 # The pool fails its other running cells too, on their next wait; collect them now.
                 for future, cell in list(pending.items()):
@@ -397,7 +417,8 @@ def outcome(result: Callable[[], dict]) -> dict:
 
 def run_ray(cells: list[Cell], options: SweepOptions, on_result: Callable[[Cell, dict], None],
             on_start: Callable[..., None]) -> None:
-    """Each cell as one Ray task of ``options.threads`` CPUs, retried on another worker if its worker dies."""
+    """Each cell as one Ray task of ``options.threads`` CPUs, retried on another worker if its worker dies; a
+    cell another process holds is submitted again, to wait for it, behind the others."""
     ray = import_ray()
     if options.ray_address and not options.out.is_absolute():
         raise SweepError(f"--out {options.out} is relative: on a Ray cluster every node writes the cells, so "
@@ -418,15 +439,23 @@ def run_ray(cells: list[Cell], options: SweepOptions, on_result: Callable[[Cell,
     try:
         task = ray.remote(num_cpus=options.threads, max_retries=2)(run_cell)
         pending = {}
-        # Ray schedules the tasks: a cell is submitted, not yet running, until its result says otherwise.
-        for cell in cells:
+
+        def submit(cell: Cell, wait_if_held: bool) -> None:
+            # Ray schedules the tasks: a cell is submitted, not yet running, until its result says otherwise.
             pending[task.remote(asdict(cell), str(options.out), options.threads,
-                                options.checkpoint_interval_s)] = cell
+                                options.checkpoint_interval_s, wait_if_held)] = cell
             on_start(cell, "submitted")
+
+        for cell in cells:
+            submit(cell, False)
         while pending:
             finished, _ = ray.wait(list(pending), num_returns=1)
             for ref in finished:
-                on_result(pending.pop(ref), outcome(lambda ref=ref: ray.get(ref)))
+                cell, result = pending.pop(ref), outcome(lambda ref=ref: ray.get(ref))
+                if result["state"] == "held":
+                    submit(cell, True)
+                else:
+                    on_result(cell, result)
     except BaseException:
         for ref in list(locals().get("pending", {})):
             with contextlib.suppress(Exception):
