@@ -42,9 +42,11 @@ itself is not modified), this measures:
   the R^2 of the prior's predicted latent mean against the coming episode's posterior mean, and
   5-fold cross-validated linear task probes of each, as logged then (the encoder and prior of that time, not
   the final ones). When returns fall, these say whether the posterior stopped carrying the task
-  (inference) or only the prior stopped predicting it.
+  (inference) or only the prior stopped predicting it. ``--log-only`` measures this alone, from
+  ``episodes.csv`` with no checkpoint, so committed results can be read.
 
     python benchmarks/diagnose_lilac.py runs/bench/pointreach-50/lilac-s0 --out results/diagnosis.json
+    python benchmarks/diagnose_lilac.py results/figure5-quick/rate-0.2/lilac/s0 --log-only --phases 4
 """
 
 from __future__ import annotations
@@ -362,6 +364,16 @@ def diagnose(folder: Path, episodes: int, phases: int, seed: int, capacity_steps
     return result
 
 
+def phases_line(phases: list[dict]) -> str:
+    """Each phase's episodes, mean return and task probes of the prior's and the posterior's means."""
+    def probe(value: float | None) -> str:
+        return "-" if value is None else f"{value:.2f}"
+
+    return "; ".join(f"episodes {p['first_episode']}-{p['last_episode']}: return {p['mean_return']:.2f}, "
+                     f"task probe prior {probe(p['prior_task_probe_r2'])} "
+                     f"posterior {probe(p['posterior_task_probe_r2'])}" for p in phases)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("runs", nargs="+", type=Path, help="LILAC run folders")
@@ -372,25 +384,37 @@ def main() -> None:
                              "(the fresh episodes continue the run's own random state)")
     parser.add_argument("--capacity-steps", type=int, default=0,
                         help="also fit fresh encoders to the true task for this many steps (0: skip)")
+    parser.add_argument("--log-only", action="store_true",
+                        help="only prior_r2_by_phase, from episodes.csv (no checkpoint needed)")
     parser.add_argument("--out", type=Path, help="write the diagnoses as JSON here")
     args = parser.parse_args()
-    results = [diagnose(folder, args.episodes, args.phases, args.seed, args.capacity_steps)
-               for folder in args.runs]
-    for result in results:
-        probe = result["task_probe_r2"]
-        posterior_probes = [p["posterior_task_probe_r2"] and round(p["posterior_task_probe_r2"], 2)
-                            for p in result["prior_r2_by_phase"]]
-        print(f"{result['run']}: returns {result['returns']}; task probe linear {probe['linear']:.2f} "
-              f"knn {probe['knn5']:.2f}; prior R2 stored state {result['prior_r2_stored_state']:.2f}, "
-              f"carried {result['prior_r2_carried_state']:.2f}; "
-              f"trilateration {result.get('goal_trilateration_r2', float('nan')):.2f}; "
-              f"decoder reward error {result['decoder_reward_error']}, off path "
-              f"{result.get('decoder_reward_error_off_path', float('nan')):.4f}; "
-              f"goal readout error {result.get('goal_readout_error', float('nan')):.4f}; "
-              f"prior R2 by phase {[round(p['prior_r2'], 2) for p in result['prior_r2_by_phase']]}; "
-              f"posterior task probe by phase "
-              f"{posterior_probes}"
-              + (f"; encoder capacity {result['encoder_capacity']}" if "encoder_capacity" in result else ""))
+    if args.phases < 1:
+        parser.error(f"--phases must be at least 1, got {args.phases}")
+    if args.log_only:
+        results = [{"run": str(folder),
+                    "prior_r2_by_phase": prior_r2_by_phase(read_rows(folder), args.phases)}
+                   for folder in args.runs]
+        for result in results:
+            print(f"{result['run']}: {phases_line(result['prior_r2_by_phase'])}")
+    else:
+        results = [diagnose(folder, args.episodes, args.phases, args.seed, args.capacity_steps)
+                   for folder in args.runs]
+        for result in results:
+            probe = result["task_probe_r2"]
+            posterior_probes = [p["posterior_task_probe_r2"] and round(p["posterior_task_probe_r2"], 2)
+                                for p in result["prior_r2_by_phase"]]
+            print(f"{result['run']}: returns {result['returns']}; task probe linear {probe['linear']:.2f} "
+                  f"knn {probe['knn5']:.2f}; prior R2 stored state {result['prior_r2_stored_state']:.2f}, "
+                  f"carried {result['prior_r2_carried_state']:.2f}; "
+                  f"trilateration {result.get('goal_trilateration_r2', float('nan')):.2f}; "
+                  f"decoder reward error {result['decoder_reward_error']}, off path "
+                  f"{result.get('decoder_reward_error_off_path', float('nan')):.4f}; "
+                  f"goal readout error {result.get('goal_readout_error', float('nan')):.4f}; "
+                  f"prior R2 by phase {[round(p['prior_r2'], 2) for p in result['prior_r2_by_phase']]}; "
+                  f"posterior task probe by phase "
+                  f"{posterior_probes}"
+                  + (f"; encoder capacity {result['encoder_capacity']}"
+                     if "encoder_capacity" in result else ""))
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_bytes(args.out, json.dumps(results, indent=2).encode())

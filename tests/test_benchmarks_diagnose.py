@@ -1,5 +1,7 @@
 """benchmarks/diagnose_lilac.py: the analyses it reads from a run's episodes.csv and replay."""
 
+import csv
+import json
 import sys
 from pathlib import Path
 
@@ -64,6 +66,25 @@ def test_a_phase_whose_task_stands_still_has_no_probe():
     still, moving = diagnose_lilac.prior_r2_by_phase(rows, 2)
     assert still["posterior_task_probe_r2"] is None and still["prior_task_probe_r2"] is None
     assert moving["posterior_task_probe_r2"] is not None
+
+
+def test_log_only_reads_a_folder_with_no_checkpoint(tmp_path, monkeypatch, capsys):
+    """A committed run (its episodes.csv alone) gets the phase-by-phase probes, as JSON and one line."""
+    rows = lifetime_rows(80)
+    run = tmp_path / "committed"
+    run.mkdir()
+    with open(run / "episodes.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    out = tmp_path / "phases.json"
+    monkeypatch.setattr(sys, "argv", ["diagnose_lilac.py", str(run), "--log-only", "--phases", "2",
+                                      "--out", str(out)])
+    diagnose_lilac.main()
+    (result,) = json.loads(out.read_text())
+    assert result["prior_r2_by_phase"] == diagnose_lilac.prior_r2_by_phase(rows, 2)
+    assert set(result) == {"run", "prior_r2_by_phase"}
+    assert "episodes 41-80: return -59.50" in capsys.readouterr().out
 
 
 def constant_decoder_batch():
