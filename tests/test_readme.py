@@ -61,10 +61,11 @@ METHODS = {"LILAC": "lilac", "SAC": "sac", "oracle": "oracle", "SLAC": "slac", "
 
 def reported_cell(column: str, entry: dict) -> str | None:
     """What `lilac report` wrote for one environment under a README column: a method's IQM and
-    interval, or the probability that LILAC improves on SAC; None for any other column."""
+    interval ("—" while the method has no finished run there), or the probability that LILAC improves on
+    SAC; None for any other column."""
     if column in METHODS:
-        m = entry["methods"][METHODS[column]]
-        return format_interval(m["iqm"], *m["ci"])
+        m = entry["methods"].get(METHODS[column])
+        return "—" if m is None else format_interval(m["iqm"], *m["ci"])
     if column.startswith("P(LILAC run > SAC run)"):
         p = entry["improvement"]["lilac"]["sac"]
         return format_interval(p["point"], p["low"], p["high"])
