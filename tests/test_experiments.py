@@ -79,10 +79,17 @@ def test_cells_folders_and_commands():
      "environments.r.overrides names hyperparameters no algorithm has: ['hiden']"),
     ({"environments": {"r": {"id": "lilac/PointReach-v0", "steps": {"quick": 1, "paper": 2},
                              "overrides": {"batch_size": 0}}}},
-     "methods.sac.overrides (with environments.r.overrides) on r: batch_size must be a positive"),
+     "methods.sac.overrides (with environments.r.overrides and methods.sac.overrides_by_environment) on r: "
+     "batch_size must be a positive"),
     ({"environments": {"r": {"id": "lilac/PointReach-v0", "steps": {"quick": 1, "paper": 2},
                              "overrides": 3}}},
      "environments.r.overrides must be a table"),
+    ({"methods": {"x": {"algo": "sac", "overrides_by_environment": {"moon": {"hidden": [4]}}}}},
+     "methods.x.overrides_by_environment names 'moon', which is not one of the environments the method"),
+    ({"methods": {"x": {"algo": "sac", "overrides_by_environment": {"reach": [4]}}}},
+     "methods.x.overrides_by_environment.reach must be a table"),
+    ({"methods": {"x": {"algo": "sac", "overrides_by_environment": {"reach": {"hiden": [4]}}}}},
+     "unknown hyperparameter(s) ['hiden']"),
     ({"seeds": [[0]]}, "seeds must be"),
     ({"default_scale": ["quick"]}, "default_scale ['quick']"),
 ])
@@ -105,6 +112,17 @@ def test_environment_overrides_apply_to_every_method_under_its_own():
         "overrides": {"random_steps": 100, "encoder_pool": "mean"}}})).cells()
     assert {c.method: dict(c.overrides) for c in cells} == {"sac": {"random_steps": 100, "hidden": [16, 16]},
                                                             "ppo": {}}
+
+
+def test_a_methods_overrides_by_environment_apply_on_that_environment_alone():
+    environments = {name: {"id": "lilac/PointReach-v0", "steps": {"quick": 300, "paper": 1000},
+                           "overrides": {"batch_size": 32}} for name in ("near", "far")}
+    methods = {"sac": {"algo": "sac", "overrides": {"hidden": [16, 16]},
+                       "overrides_by_environment": {"far": {"hidden": [8], "batch_size": 64}}}}
+    cells = parse_experiment(grid(environments=environments, methods=methods)).cells()
+    assert {c.environment: dict(c.overrides) for c in cells} == {
+        "near": {"hidden": [16, 16], "batch_size": 32}, "far": {"hidden": [8], "batch_size": 64}}
+    assert cells[-1].command(Path("out")).endswith("--out out/far/sac/s1 --batch-size 64 --hidden '[8]'")
 
 
 def test_unknown_scale_and_unreadable_files(tmp_path):

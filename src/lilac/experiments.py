@@ -16,8 +16,10 @@ A file (see ``experiments/figure4.toml``) has these keys; anything else is refus
 - ``[methods.NAME]``: ``algo`` (one of ``lilac train --algo``), ``preset`` (as ``--preset``: ``default``
   or ``paper``), ``overrides`` (hyperparameters over the algorithm's defaults, the environment's
   Appendix B entry and the preset), and optionally ``steps`` (per scale, replacing every environment's
-  budget: PPO's on-policy budget) and ``environments`` (the environment names
-  it runs on; default all).
+  budget: PPO's on-policy budget), ``environments`` (the environment names it runs on; default all) and
+  ``overrides_by_environment`` (a table per environment name of hyperparameters laid over the method's
+  ``overrides`` on that environment alone: a method whose Appendix B sizes make one domain's runs too
+  long).
 
 Each cell of the grid is an ordinary run folder, ``OUT/<environment>/<method>/s<seed>``.
 """
@@ -38,7 +40,7 @@ from lilac.presets import ALGORITHMS, PRESETS, known_hyperparameters, resolve_co
 
 TOP_KEYS = {"description", "seeds", "default_scale", "environments", "methods"}
 ENVIRONMENT_KEYS = {"id", "kwargs", "steps", "imports", "segment_steps", "overrides"}
-METHOD_KEYS = {"algo", "preset", "overrides", "steps", "environments"}
+METHOD_KEYS = {"algo", "preset", "overrides", "steps", "environments", "overrides_by_environment"}
 #: Folder names of environments and methods: a path component that every shell and filesystem takes.
 NAME_CHARACTERS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_.")
 
@@ -117,16 +119,17 @@ class Experiment:
                     continue
                 steps = method.get("steps", env["steps"])[scale]
                 cells += [Cell(env_name, method_name, seed, env["id"], env.get("kwargs", {}), method["algo"],
-                               cell_overrides(env, method), steps, tuple(env.get("imports", [])),
+                               cell_overrides(env_name, env, method), steps, tuple(env.get("imports", [])),
                                env.get("segment_steps"), method.get("preset", "default"))
                           for seed in self.seeds]
         return cells
 
 
-def cell_overrides(env: Mapping[str, Any], method: Mapping[str, Any]) -> dict[str, Any]:
+def cell_overrides(env_name: str, env: Mapping[str, Any], method: Mapping[str, Any]) -> dict[str, Any]:
     """The environment's overrides that the method's algorithm has (as an Appendix B entry serves each
-    algorithm), under the method's own: a method's setting wins."""
-    return {**taken_by(method["algo"], env.get("overrides", {})), **method.get("overrides", {})}
+    algorithm), under the method's own, under the method's own on this environment: the narrowest wins."""
+    return {**taken_by(method["algo"], env.get("overrides", {})), **method.get("overrides", {}),
+            **method.get("overrides_by_environment", {}).get(env_name, {})}
 
 
 def _refuse_unknown(table: Mapping[str, Any], allowed: set[str], where: str) -> None:
@@ -204,6 +207,7 @@ def _check_method(name: str, method: Mapping[str, Any],
     if not isinstance(algo, str) or algo not in ALGORITHMS:
         raise ExperimentError(f"unknown algorithm {algo!r} in {where}.algo; available: {sorted(ALGORITHMS)}")
     _table(method.get("overrides", {}), f"{where}.overrides")
+    by_environment = _table(method.get("overrides_by_environment", {}), f"{where}.overrides_by_environment")
     preset = method.get("preset", "default")
     if preset not in PRESETS:
         raise ExperimentError(f"unknown preset {preset!r} in {where}.preset; available: {sorted(PRESETS)}")
@@ -214,11 +218,18 @@ def _check_method(name: str, method: Mapping[str, Any],
         if env_name not in env_ids:
             raise ExperimentError(f"{where}.environments names {env_name!r}, which is not one of the file's "
                                   f"environments {sorted(env_ids)}")
+    for env_name, overrides in by_environment.items():
+        if env_name not in runs_on:
+            raise ExperimentError(f"{where}.overrides_by_environment names {env_name!r}, which is not one of "
+                                  f"the environments the method runs on {sorted(runs_on)}")
+        _table(overrides, f"{where}.overrides_by_environment.{env_name}")
+    for env_name in runs_on:
         try:
-            resolve_config(env_ids[env_name], algo, cell_overrides(environments[env_name], method), preset)
+            resolve_config(env_ids[env_name], algo, cell_overrides(env_name, environments[env_name], method),
+                           preset)
         except (ValueError, TypeError) as error:
-            raise ExperimentError(f"{where}.overrides (with environments.{env_name}.overrides) "
-                                  f"on {env_name}: {error}") from None
+            raise ExperimentError(f"{where}.overrides (with environments.{env_name}.overrides and "
+                                  f"{where}.overrides_by_environment) on {env_name}: {error}") from None
         if ALGORITHMS[algo].oracle:
             environment = environments[env_name]
             try:
