@@ -67,6 +67,8 @@ def test_done_cells_are_skipped_even_without_a_checkpoint(tmp_path, capsys):
     before = (folder / "episodes.csv").read_bytes()
     assert sweep(experiment, SweepOptions(out=tmp_path / "grid", jobs=1)) == {"reach/sac/s0": "done"}
     assert (folder / "episodes.csv").read_bytes() == before and not (folder / "checkpoint.pt").exists()
+    record = json.loads((tmp_path / "grid/sweep.json").read_text())["cells"]["reach/sac/s0"]
+    assert record["state"] == "done" and record["command"].startswith("lilac train lilac/PointReach-v0")
     assert main(["sweep", str(write_grid(tmp_path, methods=("sac",), seeds=(0,))),
                  "--out", str(tmp_path / "grid"), "--dry-run"]) == 0
     assert "reach/sac/s0 [done]" in capsys.readouterr().out
@@ -175,6 +177,23 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
     assert not (tmp_path / "g").exists()
     assert main(["sweep", str(path), "--out", str(tmp_path / "g"), "--scale", "huge"]) == 2
     assert "unknown scale 'huge'" in capsys.readouterr().err
+    for seeds in ("2-1", "0,x", "1,0-2", ""):
+        assert main(["sweep", str(path), "--out", str(tmp_path / "g"), "--seeds", seeds]) == 2
+        message = capsys.readouterr().err
+        assert message.count("\n") == 1 and f"seeds {seeds!r}" in message
+    assert not (tmp_path / "g").exists()
+
+
+def test_seeds_replace_the_files_and_keep_the_committed_cells(tmp_path, capsys):
+    path = write_grid(tmp_path, methods=("sac",), seeds=(0,))
+    out = str(tmp_path / "grid")
+    assert main(["sweep", str(path), "--out", out]) == 0
+    assert main(["sweep", str(path), "--out", out, "--seeds", "0-1,3", "--dry-run"]) == 0
+    printed = capsys.readouterr().out
+    assert "reach/sac/s0 [done]" in printed and "reach/sac/s1 [new]" in printed
+    assert "reach/sac/s3 [new]" in printed and "reach/sac/s2" not in printed
+    assert main(["sweep", str(path), "--out", out, "--seeds", "3"]) == 0
+    assert rows(tmp_path / "grid/reach/sac/s3") == rows(by_hand(tmp_path, "sac", 3))
 
 
 def test_the_ray_backend_needs_ray_and_a_reachable_cluster(tmp_path, monkeypatch, capsys):

@@ -143,6 +143,9 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--only", action="append", default=[], metavar="GLOB",
                        help="only cells whose ENVIRONMENT/METHOD/sSEED matches, "
                             "e.g. '*/lilac/*' (repeatable)")
+    sweep.add_argument("--seeds", default=None, metavar="SEEDS",
+                       help="seeds to run in place of the file's, e.g. '0-4' or '3,4' "
+                            "(default: the file's)")
     sweep.add_argument("--threads", type=int, default=1, help="torch threads per cell")
     sweep.add_argument("--checkpoint-interval", type=float, default=120.0,
                        help="seconds between a cell's checkpoints")
@@ -238,13 +241,14 @@ def _envs(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from lilac.experiments import load_experiment
+    from lilac.experiments import load_experiment, parse_seeds
     from lilac.sweep import SweepOptions, dry_run, failed_cells, selected_cells, summary_line, sweep
 
     experiment = load_experiment(args.file)
     options = SweepOptions(out=args.out, scale=args.scale, jobs=args.jobs, backend=args.backend,
-                           ray_address=args.ray_address, only=tuple(args.only), threads=args.threads,
-                           checkpoint_interval_s=args.checkpoint_interval)
+                           ray_address=args.ray_address, only=tuple(args.only),
+                           seeds=parse_seeds(args.seeds) if args.seeds is not None else (),
+                           threads=args.threads, checkpoint_interval_s=args.checkpoint_interval)
     if args.dry_run:
         dry_run(selected_cells(experiment, options), args.out)
         return 0

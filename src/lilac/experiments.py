@@ -293,3 +293,17 @@ def load_experiment(path: Path) -> Experiment:
     except tomllib.TOMLDecodeError as error:
         raise ExperimentError(f"{path} is not valid TOML: {error}") from None
     return parse_experiment(data, path)
+
+
+def parse_seeds(text: str) -> tuple[int, ...]:
+    """Seeds written as comma-separated numbers and inclusive ranges, e.g. ``"0-4"`` or ``"0,1,5-7"``."""
+    seeds: list[int] = []
+    for part in text.split(","):
+        bounds = [bound.strip() for bound in part.split("-")]
+        if len(bounds) > 2 or not all(b.isdigit() for b in bounds) or int(bounds[0]) > int(bounds[-1]):
+            raise ExperimentError(f"seeds {text!r}: write non-negative whole numbers and ranges, e.g. '0-4' "
+                                  f"or '0,1,5-7'")
+        seeds += range(int(bounds[0]), int(bounds[-1]) + 1)
+    if len(set(seeds)) != len(seeds):
+        raise ExperimentError(f"seeds {text!r} name a seed twice")
+    return tuple(seeds)

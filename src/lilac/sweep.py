@@ -28,7 +28,7 @@ import time
 from collections.abc import Callable, Iterator, Mapping
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -57,6 +57,7 @@ class SweepOptions:
     backend: str = "local"
     ray_address: str | None = None
     only: tuple[str, ...] = ()
+    seeds: tuple[int, ...] = ()
     threads: int = 1
     checkpoint_interval_s: float = 120.0
 
@@ -244,6 +245,8 @@ def train_cell(cell: Cell, root: Path, folder: Path, threads: int, checkpoint_in
 
 
 def selected_cells(experiment: Experiment, options: SweepOptions) -> list[Cell]:
+    if options.seeds:
+        experiment = replace(experiment, seeds=options.seeds)
     cells = experiment.cells(options.scale)
     if options.only:
         cells = [c for c in cells if any(fnmatch.fnmatchcase(c.key, pattern) for pattern in options.only)]
@@ -525,7 +528,7 @@ def sweep(experiment: Experiment, options: SweepOptions, stream: Any = None) -> 
             state.set(cell, state="failed", error=mismatch)
         elif status == "done":
             states[cell.key] = "done"
-            state.set(cell, state="done", steps=steps_logged(cell.folder(root)),
+            state.set(cell, command=cell.command(root), state="done", steps=steps_logged(cell.folder(root)),
                       wall_time_s=wall_time_logged(cell.folder(root)))
         else:
             todo.append(cell)
