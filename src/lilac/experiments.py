@@ -300,7 +300,7 @@ def parse_seeds(text: str) -> tuple[int, ...]:
     seeds: list[int] = []
     for part in text.split(","):
         bounds = [bound.strip() for bound in part.split("-")]
-        if len(bounds) > 2 or not all(b.isdigit() for b in bounds) or int(bounds[0]) > int(bounds[-1]):
+        if len(bounds) > 2 or not all(b.isdecimal() for b in bounds) or int(bounds[0]) > int(bounds[-1]):
             raise ExperimentError(f"seeds {text!r}: write non-negative whole numbers and ranges, e.g. '0-4' "
                                   f"or '0,1,5-7'")
         seeds += range(int(bounds[0]), int(bounds[-1]) + 1)
