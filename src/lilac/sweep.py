@@ -263,7 +263,7 @@ class SweepState:
     same folder (of other cells, or waiting on each other's) keep each other's entries."""
 
     def __init__(self, root: Path, experiment: Experiment, scale: str):
-        self.path = root / STATE_FILE
+        self.root, self.path = root, root / STATE_FILE
         self.cells: dict[str, dict[str, Any]] = {}
         self.header = {"experiment": str(experiment.path), "description": experiment.description,
                        "scale": scale, "seeds": list(experiment.seeds)}
@@ -275,7 +275,8 @@ class SweepState:
 
     def set(self, cell: Cell, **entry: Any) -> None:
         self.cells[cell.key] = {"environment": cell.environment, "method": cell.method, "seed": cell.seed,
-                                "algo": cell.algo, "total_steps": cell.total_steps, **entry}
+                                "algo": cell.algo, "total_steps": cell.total_steps,
+                                "command": cell.command(self.root), **entry}
         self.write()
 
     def write(self) -> None:
@@ -528,7 +529,7 @@ def sweep(experiment: Experiment, options: SweepOptions, stream: Any = None) -> 
             state.set(cell, state="failed", error=mismatch)
         elif status == "done":
             states[cell.key] = "done"
-            state.set(cell, command=cell.command(root), state="done", steps=steps_logged(cell.folder(root)),
+            state.set(cell, state="done", steps=steps_logged(cell.folder(root)),
                       wall_time_s=wall_time_logged(cell.folder(root)))
         else:
             todo.append(cell)
@@ -537,13 +538,13 @@ def sweep(experiment: Experiment, options: SweepOptions, stream: Any = None) -> 
 
     def on_start(cell: Cell, status: str = "running") -> None:
         states[cell.key] = status
-        state.set(cell, state=status, command=cell.command(root))
+        state.set(cell, state=status)
         if progress.tty:
             progress.show(states)
 
     def on_result(cell: Cell, result: dict) -> None:
         states[cell.key] = result["state"]
-        state.set(cell, command=cell.command(root), **result)
+        state.set(cell, **result)
         if result["state"] == "failed":
             print(f"\nsweep: {cell.key} failed: {result['error']}", file=stream, flush=True)
         progress.show(states)
