@@ -25,7 +25,7 @@ def zero_posterior_latents(episodes):
     return torch.zeros_like(episodes.z), torch.ones(episodes.z.shape[0])
 
 
-def zero_acted_latents(self, windows):
+def zero_window_prior_latents(self, windows):
     return zero_posterior_latents(windows.episodes)
 
 
@@ -37,6 +37,6 @@ if __name__ == "__main__":
     # Every latent J_Q and J_pi can read, whichever the configuration picks when the agent is built.
     lilac.LILACAgent.posterior_samples = staticmethod(zero_posterior_latents)
     lilac.LILACAgent.posterior_means = staticmethod(zero_posterior_latents)
-    lilac.LILACAgent.acted_latents = zero_acted_latents
+    lilac.LILACAgent.window_prior_latents = zero_window_prior_latents
     lilac.LILACAgent._latent_from = zero_acting_latent
     sys.exit(main())

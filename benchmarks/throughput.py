@@ -9,6 +9,14 @@ gradient into the encoder) and past its switches. Our SAC and LILAC are also tim
 Torch threads are fixed (default 2, the machine's cores).
 
     python benchmarks/throughput.py --updates 300 --rounds 3 --threads 2 --out results/throughput.json
+
+``--domains`` instead times, on every domain with its preset, our SAC beside LILAC as it runs in
+training (the recommended configuration, and each ``--lilac NAME=JSON`` variant of it): an episode's
+worth of updates at a time, with what the agent does before them (``before_updates``), over a replay of
+``--episodes`` random-action episodes, rounds alternating between the agents:
+
+    python benchmarks/throughput.py --domains --updates 300 --rounds 5 --threads 1 \
+        --lilac acted='{"train_latent": "acted"}' --out results/throughput-domains.json
 """
 
 from __future__ import annotations
@@ -104,10 +112,11 @@ def acting_rate(agent, env, steps: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def timing_arguments(description: str, updates: int, rounds: int, out: str) -> argparse.Namespace:
+def timing_arguments(description: str, updates: int, rounds: int, out: str,
+                     parser: argparse.ArgumentParser | None = None) -> argparse.Namespace:
     """The command line of a timing benchmark; fixes the torch threads and seeds torch."""
-    parser = argparse.ArgumentParser(description=description,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = parser or argparse.ArgumentParser(description=description,
+                                               formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--updates", type=int, default=updates, help="gradient updates per round")
     parser.add_argument("--rounds", type=int, default=rounds)
     parser.add_argument("--threads", type=int, default=2)
@@ -128,8 +137,93 @@ def compared_agents():
     return sac, sac_env, sb3, lilac_agent, lilac_env
 
 
+#: The five domains of Figure 4.
+DOMAINS = ("lilac/SawyerReach-v0", "lilac/HalfCheetahVel-v0", "lilac/HalfCheetahWindVel-v0",
+           "lilac/MinitaurMass-v0", "lilac/OpenWorld-v0")
+
+
+def trained_agent(env_id: str, algo: str, overrides: dict, episodes: int):
+    """An agent of the domain's preset (``lilac train``'s resolution) over a replay of random episodes, its
+    counters past the random phase, and the length of the domain's episodes."""
+    env = gym.make(env_id)
+    agent = algorithm(algo).agent(env.observation_space, env.action_space,
+                                  resolve_config(env_id, algo, overrides), 0)
+    obs, info = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    lengths = []
+    for number in range(1, episodes + 1):
+        agent.begin_episode(obs, info)
+        for _ in range(10_000):
+            action = rng.uniform(env.action_space.low, env.action_space.high).astype(np.float32)
+            next_obs, reward, terminated, truncated, info = env.step(action)
+            agent.record(obs, action, reward, next_obs, terminated, truncated, info)
+            obs = next_obs
+            if terminated or truncated:
+                break
+        lengths.append(len(agent.recorder))
+        agent.store_episode(number, agent.episode_extras())
+        if terminated or truncated:
+            obs, info = env.reset()
+    env.close()
+    return agent, int(np.median(lengths))
+
+
+def episode_updates(agent, episode_length: int):
+    """``count`` updates as the loop runs them: before each episode's worth, what precedes its updates."""
+    def run(count: int) -> None:
+        done = 0
+        while done < count:
+            chunk = min(episode_length, count - done)
+            # What acting at the next episode's start costs an agent that recomputes its latents there.
+            if hasattr(agent, "sync_prior"):
+                agent.begin_episode(np.zeros(agent.obs_dim, np.float32), {})
+            agent.before_updates(chunk)
+            for _ in range(chunk):
+                agent.update()
+            done += chunk
+    return run
+
+
+def domain_costs(args: argparse.Namespace) -> None:
+    """Per domain: updates/s of our SAC and of each LILAC, and each LILAC's cost in SAC updates."""
+    variants = {"lilac": {}, **{name: json.loads(text) for name, text in
+                                (item.split("=", 1) for item in args.lilac)}}
+    report = {"command": "python benchmarks/throughput.py --domains " + " ".join(
+                  [f"--updates {args.updates} --rounds {args.rounds} --threads {args.threads} --episodes "
+                   f"{args.episodes}"] + [f"--lilac {item.split('=', 1)[0]}='{item.split('=', 1)[1]}'"
+                                          for item in args.lilac] + [f"--out {args.out}"]),
+              "machine": machine_facts(args.threads), "episodes": args.episodes, "variants": variants,
+              "domains": {}}
+    for env_id in DOMAINS:
+        agents = {"sac": trained_agent(env_id, "sac", {}, args.episodes)}
+        agents.update({name: trained_agent(env_id, "lilac", overrides, args.episodes)
+                       for name, overrides in variants.items()})
+        runs = {name: episode_updates(agent, length) for name, (agent, length) in agents.items()}
+        for fn in runs.values():  # warm-up: allocator, first-call dispatch
+            fn(20)
+        rates = {name: [] for name in runs}
+        for _ in range(args.rounds):
+            for name, fn in runs.items():
+                rates[name].append(rate(fn, args.updates))
+        medians = {name: round(statistics.median(values), 1) for name, values in rates.items()}
+        report["domains"][env_id] = {
+            "episode_length": agents["sac"][1], "updates_per_s": medians, "updates_per_s_rounds": rates,
+            "cost_over_sac": {name: round(medians["sac"] / medians[name], 2) for name in variants}}
+        print(env_id, json.dumps(report["domains"][env_id]["cost_over_sac"]), flush=True)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(args.out, json.dumps(report, indent=2).encode())
+
+
 def main() -> None:
-    args = timing_arguments(__doc__, 300, 3, "results/throughput.json")
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--domains", action="store_true", help="time SAC and LILAC on every domain's preset")
+    parser.add_argument("--lilac", action="append", default=[], metavar="NAME=JSON",
+                        help="with --domains: a LILAC variant, the recommended one's overrides (repeatable)")
+    parser.add_argument("--episodes", type=int, default=100, help="with --domains: random episodes stored")
+    args = timing_arguments(__doc__, 300, 3, "results/throughput.json", parser)
+    if args.domains:
+        domain_costs(args)
+        return
     sac, sac_env, sb3, lilac_agent, lilac_env = compared_agents()
     # The preset's beta1 and beta2 are 0 for the first 50,000 and 10,000 gradient steps, when J_Q and
     # J_KL send no gradient into the encoder; a second agent is timed past both switches.

@@ -224,7 +224,7 @@ ACTING_LILAC = dict(hidden=[16], latent_dim=3, encoder_hidden=[8], decoder_hidde
 def _lived_agent(episodes: int, steps: int, observe, reward=lambda rng: 0.0, **config) -> LILACAgent:
     """A LILAC agent that has played and stored ``episodes`` episodes of ``steps`` steps, observing
     ``observe(episode, step, rng)`` (and that observation again as the next one)."""
-    agent = LILACAgent(_space(3), _space(2), LILACConfig(**ACTING_LILAC, **config), 0)
+    agent = LILACAgent(_space(3), _space(2), LILACConfig(**{**ACTING_LILAC, **config}), 0)
     rng = np.random.default_rng(0)
     for episode in range(1, episodes + 1):
         agent.begin_episode(np.zeros(3), {})
@@ -337,8 +337,10 @@ def test_metric_accumulator_means_each_metric_over_the_steps():
     for step in range(4):
         metrics.add({"loss": loss * step, "alpha": torch.tensor(0.5 + step)})
     assert metrics.means() == pytest.approx({"loss": 3.0, "alpha": 2.0})
-    with pytest.raises(ValueError, match="differ"):
-        metrics.add({"alpha": torch.tensor(1.0), "loss": torch.tensor(1.0)})
+    # A metric that only some steps report is the mean over those.
+    metrics.add({"alpha": torch.tensor(1.0), "model": torch.tensor(4.0)})
+    metrics.add({"alpha": torch.tensor(1.0), "model": torch.tensor(6.0)})
+    assert metrics.means() == pytest.approx({"loss": 3.0, "alpha": 10.0 / 6, "model": 5.0})
 
 
 #: Configurations small enough that every algorithm updates within three 6-step episodes.
@@ -368,3 +370,67 @@ def test_one_dimensional_observation_and_action_spaces(algo):
             obs = next_obs
         learned.append(agent.end_episode(episode))
     assert learned[-1] and all(np.isfinite(v) for v in learned[-1].values()), learned
+
+
+def test_acted_latents_are_the_prior_the_policy_acts_with_under_the_current_model():
+    agent = _lived_agent(5, 4, lambda episode, step, rng: rng.normal(size=3), lambda rng: float(rng.normal()),
+                         window_length=2, batch_size=16, train_latent="acted")
+    latents = agent.replayed_latents()
+    assert latents.posterior.shape == (5, 3) and latents.prior.mean.shape == (6, 3)
+    # Each stored episode's posterior mean is its whole episode's, as acting encodes it.
+    for position in range(5):
+        batch = agent.replay.gather_episodes([position])
+        transitions, _ = transition_rows(batch.obs[0], batch.action[0], batch.reward[0], batch.next_obs[0])
+        alone = agent.encoder(agent.scales.transition(transitions).unsqueeze(0), torch.ones(1, 4)).mean[0]
+        torch.testing.assert_close(latents.posterior[position], alone)
+    # The prior re-run from z = 0 over the posterior means, one step per episode.
+    state, previous = agent.prior.initial_state(), torch.zeros(1, 1, 3)
+    for position in range(6):
+        torch.testing.assert_close(latents.states[0][position], state[0][0, 0])
+        prediction, state = agent.prior(previous, state)
+        torch.testing.assert_close(latents.prior.mean[position], prediction.mean[0, 0])
+        previous = latents.posterior[position:position + 1].unsqueeze(0) if position < 5 else None
+    # The coming episode acts with the last prediction; an update's J_Q and J_pi read each transition's own.
+    agent.begin_episode(np.zeros(3), {})
+    torch.testing.assert_close(agent.z_act[0], latents.prior.mean[-1])
+    agent.update_latents = latents
+    step = agent.acted_batch()
+    torch.testing.assert_close(step["z"], latents.prior.mean[step["episode"]])
+    with pytest.raises(ValueError, match="train_latent='acted' trains on the prior mean"):
+        LILACConfig(train_latent="acted", act_latent="sample")
+
+
+def test_acted_latents_are_recomputed_when_the_model_changes_and_carried_in_evaluation():
+    agent = _lived_agent(4, 4, lambda episode, step, rng: rng.normal(size=3), lambda rng: float(rng.normal()),
+                         window_length=2, batch_size=16, train_latent="acted")
+    first = agent.replayed_latents()
+    assert agent.replayed_latents() is first
+    agent.update_latents = first
+    agent.update()
+    second = agent.replayed_latents()
+    assert second is not first and not torch.allclose(second.prior.mean, first.prior.mean)
+    # An evaluation changes nothing in the model: each episode carries the prior one step, as training did.
+    agent.begin_episode(np.zeros(3), {})
+    acted = agent.z_act.clone()
+    for step in range(4):
+        agent.observe(np.ones(3), np.zeros(2), 1.0, np.ones(3), False, False, {})
+    agent.end_evaluation_episode()
+    agent.begin_episode(np.zeros(3), {})
+    assert not torch.allclose(agent.z_act, acted)
+    assert agent.replayed_latents() is second
+
+
+def test_frozen_scales_keep_what_the_random_phase_made_of_them():
+    for freeze in (False, True):
+        agent = _lived_agent(6, 4, lambda episode, step, rng: episode * rng.normal(size=3),
+                             freeze_scales=freeze, learning_starts=10, random_steps=10)
+        # Episodes 1 to 3 began before step 10; the spread grows with the episode number after them.
+        expected = 12 if freeze else 24
+        assert round(agent.scales.transitions.stats.count) == expected
+
+
+def test_a_replay_batch_names_the_episode_of_each_transition():
+    agent = _lived_agent(6, 5, lambda episode, step, rng: np.array([episode, step, 0.0]), batch_size=64)
+    step = agent.replay.sample_transitions(64, agent.generator, with_episodes=True)
+    numbers = agent.replay.episode_numbers(step["episode"].tolist())
+    assert step["obs"][:, 0].tolist() == [float(n) for n in numbers]

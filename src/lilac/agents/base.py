@@ -85,28 +85,32 @@ def make_adam(groups: list[dict[str, Any]]) -> torch.optim.Adam:
 
 class MetricAccumulator:
     """Sums losses as tensors and reads them once per episode: no host sync per gradient step, and
-    two operations per step (stack, add) whatever the number of metrics."""
+    two operations per step (stack, add) whatever the number of metrics. Steps may report different
+    metrics (LILAC's model losses come only on its model steps): each is the mean over the steps that
+    reported it."""
 
     def __init__(self):
-        self.names: list[str] = []
-        self.sums: torch.Tensor | None = None
-        self.count = 0
+        # One running sum and count per set of metric names, in the order the names came.
+        self.sums: dict[tuple[str, ...], list] = {}
 
     def add(self, values: dict[str, torch.Tensor]) -> None:
         with torch.no_grad():
             stacked = torch.stack(list(values.values()))
-        if self.sums is None:
-            self.names, self.sums = list(values), stacked
-        elif list(values) != self.names:
-            raise ValueError(f"metrics {list(values)} differ from the accumulated {self.names}")
+        names = tuple(values)
+        if names in self.sums:
+            self.sums[names][0] += stacked
+            self.sums[names][1] += 1
         else:
-            self.sums += stacked
-        self.count += 1
+            self.sums[names] = [stacked, 1]
 
     def means(self) -> dict[str, float]:
-        if not self.count:
-            return {}
-        return dict(zip(self.names, (self.sums.double() / self.count).tolist()))
+        totals: dict[str, list[float]] = {}
+        for names, (sums, count) in self.sums.items():
+            for name, value in zip(names, sums.double().tolist()):
+                total = totals.setdefault(name, [0.0, 0])
+                total[0] += value
+                total[1] += count
+        return {name: value / count for name, (value, count) in totals.items()}
 
 
 def updates_due(config: UpdateSchedule, env_steps: int, episode_steps: int, debt: float) -> tuple[int, float]:

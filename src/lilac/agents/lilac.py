@@ -75,9 +75,11 @@ from lilac.agents.sac import SACConfig, SoftActorCritic
 
 #: Algorithm 1's values of the switches the recommended configuration turns on (``--preset paper``).
 ALGORITHM_1_SWITCHES: dict[str, Any] = {"standardize_obs": False, "rl_episodes": 0, "encoder_pool": "mean",
-                                        "train_latent": "sample"}
+                                        "train_latent": "sample", "freeze_scales": False, "model_every": 1}
 ACT_LATENT_CHOICES = ("mean", "sample")
-TRAIN_LATENT_CHOICES = ("sample", "mean", "prior")
+TRAIN_LATENT_CHOICES = ("sample", "mean", "prior", "acted")
+#: Stored episodes encoded at once when every episode's latent is recomputed (bounds the memory it takes).
+REPLAY_ENCODING_CHUNK = 256
 ENCODER_POOL_CHOICES = ("mean", "attention")
 
 
@@ -115,8 +117,13 @@ class LILACConfig(SACConfig):
     beta2: str = hp("ramp:10000:0:1e-6:1", "weight of J_KL's gradient into the encoder, by gradient step")
     act_latent: str = hp("mean", "latent the policy acts with: the prior's 'mean' or a 'sample'")
     train_latent: str = hp("mean", "latent J_Q and J_pi train with: a 'sample' of q(z|tau) (Algorithm 1), "
-                                   "its 'mean', or the 'prior' mean the policy acted with "
-                                   "(needs rl_episodes 0)")
+                                   "its 'mean', the windows' 'prior' mean (needs rl_episodes 0), or 'acted': "
+                                   "each stored episode's prior mean as the policy now acts with it, "
+                                   "recomputed once per episode over the whole replay")
+    model_every: int = hp(1, "gradient steps per step of the latent model (J_dec, J_KL); above 1 needs "
+                              "train_latent 'acted'")
+    freeze_scales: bool = hp(False, "the running standardisers stop at learning_starts, so the inputs of "
+                                    "every network keep their units from then on")
     filter_within_episode: bool = hp(False, "fuse the prior with the partial episode's posterior while "
                                             "acting")
     filter_every: int = hp(10, "steps between within-episode latent updates")
@@ -135,9 +142,17 @@ class LILACConfig(SACConfig):
         check_fields(self, choices={"act_latent": ACT_LATENT_CHOICES, "train_latent": TRAIN_LATENT_CHOICES,
                                     "encoder_pool": ENCODER_POOL_CHOICES},
                      positive=("latent_dim", "prior_hidden", "episode_windows", "window_length",
-                               "filter_every", "context_steps", "lr_encoder", "lr_decoder", "lr_prior"),
+                               "filter_every", "context_steps", "lr_encoder", "lr_decoder", "lr_prior",
+                               "model_every"),
                      non_negative=("prior_burn_in", "rl_episodes"),
                      widths=("encoder_hidden",), widths_or_empty=("encoder_pool_hidden", "decoder_hidden"))
+        if self.train_latent == "acted" and (self.act_latent != "mean" or self.filter_within_episode):
+            raise ValueError("train_latent='acted' trains on the prior mean the policy acts with, so it "
+                             f"needs act_latent='mean' (got {self.act_latent!r}) and "
+                             f"filter_within_episode=False (got {self.filter_within_episode!r})")
+        if self.model_every > 1 and self.train_latent != "acted":
+            raise ValueError(f"model_every={self.model_every} needs train_latent='acted' (got "
+                             f"{self.train_latent!r}): the other latents come from the model's own encoding")
         if self.rl_episodes and self.train_latent == "prior":
             raise ValueError("train_latent='prior' needs the windows' prior predictions, so rl_episodes "
                              "must be 0")
@@ -342,6 +357,20 @@ class Windows:
 
 
 @dataclass
+class ReplayedLatents:
+    """Every stored episode's latents under the model as it stands (``train_latent="acted"``): the posterior
+    mean of the whole episode, as acting encodes it, and the prior's mean for it, the LSTM re-run from the
+    oldest stored episode (fed z = 0 before it) over the posterior means of the episodes before, as acting
+    carries it. Position ``p`` is the FIFO's; the last state and prediction are the coming episode's."""
+
+    version: tuple
+    posterior: torch.Tensor                      # (episodes, latent)
+    prior: DiagGaussian                          # (episodes + 1, latent): the last for the coming episode
+    states: tuple[torch.Tensor, torch.Tensor]    # (episodes + 1, hidden): the LSTM state each prediction
+                                                 # starts from, before it reads the previous posterior
+
+
+@dataclass
 class RLEpisodes:
     """The episodes J_dec, J_Q and J_pi draw their batch from, with the latent J_Q and J_pi read for each."""
 
@@ -385,20 +414,72 @@ class LILACAgent(OffPolicyAgent):
         self.draw_rl_episodes = self.uniform_episodes if config.rl_episodes else self.window_episodes
         self.posterior_latents = (self.posterior_means if config.train_latent == "mean"
                                   else self.posterior_samples)
-        self.window_latents = (self.acted_latents if config.train_latent == "prior"
+        self.window_latents = (self.window_prior_latents if config.train_latent == "prior"
                                else self.window_posterior_latents)
         self.decoder_loss = self.context_decoder_loss if config.decode_context else self.batch_decoder_loss
+        # train_latent="acted": the latents of the replay under the current model, recomputed when it changes,
+        # those the current episode's updates read, and the model version the acting state was last set from.
+        self.replayed: ReplayedLatents | None = None
+        self.update_latents: ReplayedLatents | None = None
+        self.synced_version: tuple | None = None
 
     # -- acting --------------------------------------------------------------------------------
     def begin_episode(self, obs: np.ndarray, info: dict[str, Any]) -> None:
         """Carry the prior one episode forward: z^i ~ p(z^i | z^{i-1}, h_{i-1})."""
         super().begin_episode(obs, info)
         self.episode_pool = RunningPool()
+        if self.config.train_latent == "acted":
+            self.sync_prior()
         with torch.no_grad():
             self.episode_state = tuple(s.clone() for s in self.prior_state)
             prior, self.prior_state = self.prior(self.previous_posterior, self.prior_state)
         self.episode_prior = DiagGaussian(prior.mean[:, 0], prior.log_std[:, 0])
         self.z_act = self._latent_from(self.episode_prior)
+
+    def sync_prior(self) -> None:
+        """Set the acting state from the replay's latents under the current model, once per model change: the
+        LSTM carried forward by the current weights over the current posteriors, not by every weight the
+        lifetime has had. Between changes (an evaluation, which learns nothing) it is carried as before."""
+        latents = self.replayed_latents()
+        if latents.version == self.synced_version:
+            return
+        self.synced_version = latents.version
+        self.prior_state = tuple(s[-1:].unsqueeze(0).clone() for s in latents.states)
+        if len(latents.posterior):
+            self.previous_posterior = latents.posterior[-1:].unsqueeze(0).clone()
+
+    def model_version(self) -> tuple:
+        """What the replay's latents depend on: the weights, the input scales and the stored episodes."""
+        stored = self.replay.episode_numbers([0, -1]) if self.replay.num_episodes else []
+        return (self.gradient_steps, self.scales.transitions.stats.count, *stored)
+
+    def replayed_latents(self) -> ReplayedLatents:
+        """Every stored episode's posterior and prior means under the current model (cached per version)."""
+        version = self.model_version()
+        if self.replayed is not None and self.replayed.version == version:
+            return self.replayed
+        count = self.replay.num_episodes
+        with torch.no_grad():
+            posterior = torch.cat([self.stored_posterior_means(list(range(start, min(start + REPLAY_ENCODING_CHUNK,
+                                                                                       count))))
+                                   for start in range(0, count, REPLAY_ENCODING_CHUNK)]
+                                  + [torch.zeros(0, self.config.latent_dim)])
+            inputs = torch.cat([torch.zeros(1, self.config.latent_dim), posterior]).unsqueeze(1)
+            state, outputs, h, c = self.prior.initial_state(), [], [], []
+            for previous in inputs:
+                h.append(state[0][0, 0])
+                c.append(state[1][0, 0])
+                output, state = self.prior.lstm(previous.unsqueeze(0), state)
+                outputs.append(output[0, 0])
+            prior = DiagGaussian.from_params(self.prior.head(torch.stack(outputs)))
+        self.replayed = ReplayedLatents(version, posterior, prior, (torch.stack(h), torch.stack(c)))
+        return self.replayed
+
+    def stored_posterior_means(self, positions: list[int]) -> torch.Tensor:
+        """The posterior means of stored episodes, each encoded from all of its transitions, as acting does."""
+        batch = self.replay.gather_episodes(positions)
+        transitions, _ = transition_rows(batch.obs, batch.action, batch.reward, batch.next_obs)
+        return self.encoder(self.scales.transition(transitions), batch.mask).mean
 
     def _latent_from(self, belief: DiagGaussian) -> torch.Tensor:
         if self.config.act_latent == "sample":
@@ -439,8 +520,17 @@ class LILACAgent(OffPolicyAgent):
     def episode_extras(self) -> dict[str, torch.Tensor]:
         """The episode's posterior (which the next episode's prior reads), and the prior's LSTM state when
         the episode was played, stored beside it for the windows that start there."""
-        self.infer_episode(update_scales=True)
+        # Frozen, the scales keep what the episodes begun before learning starts made of them.
+        self.infer_episode(update_scales=not self.config.freeze_scales
+                           or self.env_steps - len(self.recorder) < self.config.learning_starts)
         return {"h": self.episode_state[0][0, 0], "c": self.episode_state[1][0, 0]}
+
+    def before_updates(self, count: int) -> dict[str, float]:
+        """With ``train_latent="acted"``, the latents this episode's updates read: fixed for all of them, so
+        the TD target's z does not move with every step of the encoder."""
+        if self.config.train_latent == "acted" and count:
+            self.update_latents = self.replayed_latents()
+        return {}
 
     def ready_to_update(self) -> bool:
         # A window needs its burn-in, its scored episodes and the episode before them. The steps lived
@@ -467,25 +557,40 @@ class LILACAgent(OffPolicyAgent):
         return posterior
 
     def update(self) -> dict[str, torch.Tensor]:
-        """One gradient step of Algorithm 1's inner loop: every loss, one backward pass, one Adam step."""
-        beta1, beta2 = self.beta1(self.gradient_steps), self.beta2(self.gradient_steps)
-        windows = self.sample_windows()                  # consecutive episodes, encoded: q(z|tau), z ~ q
-        kl_loss = self.kl_loss(windows, beta2)           # J_KL: each posterior against the prior's prediction
-        rl = self.draw_rl_episodes(windows)              # the episodes J_dec, J_Q and J_pi draw from
-        step = self.transition_batch(rl)                 # one batch of their transitions, each with its z
-        decoder_loss = self.decoder_loss(rl, step)       # J_dec
-        losses = self.rl_losses(rl, step, beta1)         # J_Q (beta1 of its gradient into q), J_pi, J_alpha
+        """One gradient step of Algorithm 1's inner loop: every loss, one backward pass, one Adam step.
 
-        total = losses["critic_loss"] + losses["actor_loss"] + losses["alpha_loss"] + decoder_loss + kl_loss
+        With ``train_latent="acted"`` the latent is data to the RL losses (J_Q sends no gradient into q), and
+        the model's losses, J_KL and J_dec on the windows' episodes, come every ``model_every`` steps."""
+        beta1, beta2 = self.beta1(self.gradient_steps), self.beta2(self.gradient_steps)
+        if self.config.train_latent == "acted":
+            losses = self.rl_losses(self.acted_batch(), beta1)    # J_Q, J_pi, J_alpha on the acted latents
+            if self.gradient_steps % self.config.model_every == 0:
+                windows = self.sample_windows()                   # consecutive episodes: q(z|tau), z ~ q
+                losses.update(self.model_losses(windows, self.kl_loss(windows, beta2),
+                                                self.episode_decoder_loss(windows.episodes)))
+        else:
+            windows = self.sample_windows()              # consecutive episodes, encoded: q(z|tau), z ~ q
+            kl_loss = self.kl_loss(windows, beta2)       # J_KL: each posterior against the prior's prediction
+            rl = self.draw_rl_episodes(windows)          # the episodes J_dec, J_Q and J_pi draw from
+            step = self.transition_batch(rl)             # one batch of their transitions, each with its z
+            decoder_loss = self.decoder_loss(rl, step)   # J_dec
+            losses = self.rl_losses(step, beta1)         # J_Q (beta1 of its gradient into q), J_pi, J_alpha
+            losses.update(self.model_losses(windows, kl_loss, decoder_loss))
+
+        total = sum(losses[name] for name in ("critic_loss", "actor_loss", "alpha_loss", "decoder_loss", "kl")
+                    if name in losses)
         self.optimizer.zero_grad(set_to_none=True)
         total.backward()
         self.optimizer.step()
         self.sac.update_targets()
         self.gradient_steps += 1
-        losses.update(decoder_loss=decoder_loss, kl=kl_loss,
-                      posterior_std=windows.episodes.posterior.log_std.exp().mean().detach(),
-                      beta1=torch.tensor(beta1), beta2=torch.tensor(beta2))
+        losses.update(beta1=torch.tensor(beta1), beta2=torch.tensor(beta2))
         return losses
+
+    @staticmethod
+    def model_losses(windows: Windows, kl_loss: torch.Tensor, decoder_loss: torch.Tensor) -> dict[str, torch.Tensor]:
+        return {"decoder_loss": decoder_loss, "kl": kl_loss,
+                "posterior_std": windows.episodes.posterior.log_std.exp().mean().detach()}
 
     def encode(self, batch: EpisodeBatch) -> EncodedEpisodes:
         transitions, targets = transition_rows(batch.obs, batch.action, batch.reward, batch.next_obs)
@@ -499,6 +604,11 @@ class LILACAgent(OffPolicyAgent):
         batch, span = self.replay.sample_windows(config.episode_windows,
                                                  config.prior_burn_in + config.window_length,
                                                  self.generator, config.context_steps)
+        if config.train_latent == "acted":
+            # Each window starts from the state the current prior reaches there, not the one stored when the
+            # episode was played by older weights.
+            batch.extras = {name: states[batch.positions]
+                            for name, states in zip(("h", "c"), self.update_latents.states)}
         return Windows(self.encode(batch), config.episode_windows, span, config.prior_burn_in)
 
     def kl_loss(self, windows: Windows, beta2: float) -> torch.Tensor:
@@ -540,7 +650,7 @@ class LILACAgent(OffPolicyAgent):
         """Each episode's mean of q(z | tau): the noiseless kind of latent the policy acts with."""
         return episodes.posterior.mean, torch.ones(episodes.z.shape[0])
 
-    def acted_latents(self, windows: Windows) -> tuple[torch.Tensor, torch.Tensor]:
+    def window_prior_latents(self, windows: Windows) -> tuple[torch.Tensor, torch.Tensor]:
         """The prior mean each window episode was acted with (the LSTM fed the previous posterior means), and
         which episodes have one after the burn-in (the first of a window has none)."""
         with torch.no_grad():
@@ -563,7 +673,14 @@ class LILACAgent(OffPolicyAgent):
                 for name in ("obs", "action", "next_obs")}
         step.update({name: getattr(rl.episodes.batch, name).reshape(-1)[pick]
                      for name in ("reward", "terminated")})
-        return {**step, "row": pick, "episode": pick // mask.shape[1]}
+        episode = pick // mask.shape[1]
+        return {**step, "row": pick, "episode": episode, "z": rl.latents[episode]}
+
+    def acted_batch(self) -> dict[str, torch.Tensor]:
+        """``batch_size`` transitions drawn uniformly from the replay, each with the prior mean its episode is
+        acted with under the model of this episode's updates."""
+        step = self.replay.sample_transitions(self.config.batch_size, self.generator, with_episodes=True)
+        return {**step, "z": self.update_latents.prior.mean[step["episode"]]}
 
     def batch_decoder_loss(self, rl: RLEpisodes, step: dict[str, torch.Tensor]) -> torch.Tensor:
         """J_dec per transition on the RL batch's transitions, each with its episode's posterior sample: the
@@ -577,17 +694,20 @@ class LILACAgent(OffPolicyAgent):
     def context_decoder_loss(self, rl: RLEpisodes, step: dict[str, torch.Tensor]) -> torch.Tensor:
         """J_dec per transition on every context transition of the RL episodes (``decode_context``): each
         episode's reconstruction from ``context_steps`` of its transitions, not the few a SAC batch holds."""
-        episodes, mask = rl.episodes, rl.episodes.batch.mask
+        return self.episode_decoder_loss(rl.episodes)
+
+    def episode_decoder_loss(self, episodes: EncodedEpisodes) -> torch.Tensor:
+        """J_dec per transition on every context transition of ``episodes``, each with its posterior sample."""
+        mask = episodes.batch.mask
         nll = self.decoder.negative_log_likelihood(
             self.scales.decoder_input(episodes.transitions),
             episodes.z.unsqueeze(1).expand(-1, mask.shape[1], -1), self.scales.target(episodes.targets))
         return (nll * mask).sum() / mask.sum()
 
-    def rl_losses(self, rl: RLEpisodes, step: dict[str, torch.Tensor],
-                  beta1: float) -> dict[str, torch.Tensor]:
+    def rl_losses(self, step: dict[str, torch.Tensor], beta1: float) -> dict[str, torch.Tensor]:
         """SAC's losses on (s, z): the latent is data to every loss but J_Q's own critic evaluation, through
         which beta1 of J_Q's gradient reaches the inference network."""
-        z = rl.latents[step["episode"]]
+        z = step["z"]
         fixed = z.detach()
         obs, next_obs = self.rl_observation(step["obs"]), self.rl_observation(step["next_obs"])
         state, next_state = torch.cat([obs, fixed], -1), torch.cat([next_obs, fixed], -1)
@@ -598,11 +718,18 @@ class LILACAgent(OffPolicyAgent):
         return {"critic_loss": critic_loss, **self.sac.actor_losses(state, state), "q_mean": q_mean}
 
     def episode_log(self) -> dict[str, float]:
-        """The prior's predicted latent mean for the episode just played, and its posterior mean."""
-        prior = self.episode_prior.mean[0].tolist()
-        posterior = self.previous_posterior[0, 0].tolist()
-        return {**{f"prior_mean_{k}": v for k, v in enumerate(prior)},
-                **{f"posterior_mean_{k}": v for k, v in enumerate(posterior)}}
+        """The prior's predicted latent mean for the episode just played and its posterior mean, how far apart
+        they lie and how large each is, and the spreads the standardisers give the inputs (the mean over the
+        coordinates of the observations', the transitions' and the decoder targets')."""
+        prior, posterior = self.episode_prior.mean[0], self.previous_posterior[0, 0]
+        observation_spread = self.scales.transitions.std[:self.obs_dim]
+        return {**{f"prior_mean_{k}": v for k, v in enumerate(prior.tolist())},
+                **{f"posterior_mean_{k}": v for k, v in enumerate(posterior.tolist())},
+                "prior_norm": prior.norm().item(), "posterior_norm": posterior.norm().item(),
+                "prior_posterior_distance": (prior - posterior).norm().item(),
+                "observation_spread": observation_spread.mean().item(),
+                "transition_spread": self.scales.transitions.std.mean().item(),
+                "target_spread": self.scales.targets.std.mean().item()}
 
     # -- checkpoints ---------------------------------------------------------------------------
     def modules(self) -> dict[str, nn.Module]:

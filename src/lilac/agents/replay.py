@@ -31,6 +31,8 @@ class EpisodeBatch:
     mask: torch.Tensor
     lengths: torch.Tensor
     extras: dict[str, torch.Tensor]
+    #: Each episode's position in the FIFO when it was drawn (0 = oldest).
+    positions: torch.Tensor | None = None
 
 
 class EpisodeReplay:
@@ -92,12 +94,17 @@ class EpisodeReplay:
         first_slot = self.episodes[0][1] if self.episodes else 0
         return self.data[name][(first_slot + torch.arange(self.size)) % self.capacity]
 
-    def sample_transitions(self, batch_size: int, generator: torch.Generator) -> dict[str, torch.Tensor]:
-        """Uniform transitions from everything stored."""
+    def sample_transitions(self, batch_size: int, generator: torch.Generator,
+                           with_episodes: bool = False) -> dict[str, torch.Tensor]:
+        """Uniform transitions from everything stored; with ``with_episodes``, also ``"episode"``, the FIFO
+        position (0 = oldest) of the episode each came from."""
         first_slot = self.episodes[0][1]
-        slots = (first_slot
-                 + random_draw(torch.randint, self.size, (batch_size,), generator=generator)) % self.capacity
-        return {name: self.data[name][slots] for name in FIELDS}
+        drawn = random_draw(torch.randint, self.size, (batch_size,), generator=generator)
+        batch = {name: self.data[name][(first_slot + drawn) % self.capacity] for name in FIELDS}
+        if with_episodes:
+            ends = torch.tensor([length for _, _, length in self.episodes]).cumsum(0)
+            batch["episode"] = torch.searchsorted(ends, drawn.to(ends.device), right=True).to(drawn.device)
+        return batch
 
     def sample_windows(self, windows: int, length: int, generator: torch.Generator,
                        steps: int | None = None) -> tuple[EpisodeBatch, int]:
@@ -145,7 +152,8 @@ class EpisodeReplay:
         if self.extras_dim:
             rows = [self.episode_extras[p] for p in positions]
             extras = {k: torch.stack([r[k] for r in rows]) for k in self.extras_dim}
-        return EpisodeBatch(mask=mask, lengths=lengths.float(), extras=extras, **fields)
+        return EpisodeBatch(mask=mask, lengths=lengths.float(), extras=extras, positions=torch.tensor(positions),
+                            **fields)
 
     def episode_numbers(self, positions: list[int]) -> list[int]:
         return [self.episodes[p][0] for p in positions]
