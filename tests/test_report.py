@@ -139,3 +139,20 @@ def test_lilac_trains_default_folder_names_the_method_by_its_algorithm(tmp_path)
     fake_run(tmp_path / "lilac_PointReach-v0-sac-s0", "sac", 0, np.zeros(20))
     finished, _ = read_runs(tmp_path)
     assert finished[0].method == "sac"
+
+
+def test_a_run_that_learns_then_falls_shows_its_fall_and_its_episodes_below_random(tmp_path):
+    # 4 random-phase episodes of 25 steps (random_steps 100) at -20, a climb to -2, then a fall to -30.
+    returns = [-20.0] * 4 + list(np.linspace(-20, -2, 16)) + [-2.0] * 20 + [-30.0] * 10
+    fake_run(tmp_path / "g" / "Reach" / "lilac" / "s0", "lilac", 0, returns, overrides={"random_steps": 100})
+    fake_run(tmp_path / "g" / "Reach" / "lilac" / "s1", "lilac", 1, list(np.linspace(-20, -2, 50)),
+             overrides={"random_steps": 100})
+    run = {r.seed: r for r in read_runs(tmp_path / "g")[0]}
+    assert run[0].fall == pytest.approx(28.0) and run[1].fall == 0.0
+    # The ten -30 episodes, and none of the random phase's own.
+    assert run[0].below_random_phase == 10 and run[1].below_random_phase == 0
+    out = write_report(tmp_path / "g", tmp_path / "report", reps=200)
+    falls = json.loads((out / "report.json").read_text())["environments"]["Reach"]["methods"]["lilac"]["falls"]
+    assert falls["fall_max"] == pytest.approx(28.0) and falls["below_random_phase"] == 10
+    assert falls["episodes_after_random_phase"] == 92
+    assert "| Reach | lilac | " in (out / "report.md").read_text()

@@ -67,6 +67,29 @@ class Run:
         count = max(1, int(round(FINAL_FRACTION * len(self.returns))))
         return float(np.mean(self.returns[-count:]))
 
+    @property
+    def fall(self) -> float:
+        """How far the run ends below its best: the best tenth's mean return (tenths of its episodes, in
+        order) less the final tenth's; 0 for a run that ends at its best."""
+        tenths = [block.mean() for block in np.array_split(self.returns, 10) if len(block)]
+        return float(max(tenths) - tenths[-1])
+
+    @property
+    def below_random_phase(self) -> int | None:
+        """Episodes after the random-action phase that return less than that phase's mean: a policy worse
+        than acting at random. None for an algorithm without such a phase, or a run with no episode in it."""
+        random_steps = self.hyperparameters.get("random_steps")
+        random_phase = self.steps <= (random_steps or 0)
+        if not random_steps or not random_phase.any():
+            return None
+        return int((self.returns[self.after_random_phase] < self.returns[random_phase].mean()).sum())
+
+    @property
+    def after_random_phase(self) -> np.ndarray:
+        """Which episodes began once the random-action phase was over (all, for an algorithm without one)."""
+        started = self.steps - np.diff(self.steps, prepend=0.0)
+        return started >= self.hyperparameters.get("random_steps", 0)
+
 
 def environment_name(env_id: str, env_kwargs: Mapping[str, Any]) -> str:
     short = env_id.removeprefix("lilac/").removesuffix("-v0")
@@ -301,7 +324,7 @@ def analyse(table: Mapping[str, Mapping[str, list[Run]]], reps: int) -> dict[str
             entry["methods"][method] = {
                 "algo": runs[0].algo, "iqm": iqm, "ci": [low, high], "seeds": [r.seed for r in runs],
                 "final_returns": finals[method].tolist(), "steps": int(max(r.steps[-1] for r in runs)),
-                "settings": settings_beyond_defaults(runs[0])}
+                "settings": settings_beyond_defaults(runs[0]), "falls": falls(runs)}
         by_algo = {runs[0].algo: m for m, runs in reversed(list(methods.items()))}
         sac, oracle = by_algo.get("sac"), by_algo.get("oracle")
         for method, runs in methods.items():
@@ -317,6 +340,21 @@ def analyse(table: Mapping[str, Mapping[str, list[Run]]], reps: int) -> dict[str
                 for other in methods if other != method}
         environments[env] = entry
     return environments
+
+
+def falls(runs: Sequence[Run]) -> dict[str, Any]:
+    """The runs' falls from their best tenth (IQM and maximum) and their episodes below the random phase."""
+    values = np.array([r.fall for r in runs])
+    below = [r.below_random_phase for r in runs]
+    return {"fall_iqm": float(iqm_point(values)), "fall_max": float(values.max()), "falls": values.tolist(),
+            "below_random_phase": None if None in below else int(sum(below)),
+            "episodes_after_random_phase": int(sum(r.after_random_phase.sum() for r in runs))}
+
+
+def iqm_point(values: np.ndarray) -> float:
+    """The interquartile mean of one set of runs (rliable's, for a single task)."""
+    _, metrics = _rliable()
+    return float(metrics.aggregate_iqm(values.reshape(-1, 1)))
 
 
 def curves(table: Mapping[str, Mapping[str, list[Run]]], reps: int) -> dict[str, dict[str, Any]]:
@@ -459,6 +497,16 @@ def markdown(root: Path, environments: Mapping[str, Any], unfinished: Sequence[R
             lines.append(f"| {env} | " + " | ".join(
                 format_interval(row[o]["point"], row[o]["low"], row[o]["high"]) if o in row else ""
                 for o in others) + " |")
+    lines += ["", "Falls: each run's best tenth's mean return less its final tenth's (IQM across runs, and the "
+                  "largest), and the episodes after the random phase that return less than its mean:", "",
+              "| environment | method | fall IQM | largest fall | episodes below the random phase |",
+              "|---|---|---|---|---|"]
+    for env, entry in environments.items():
+        for method, stats in entry["methods"].items():
+            fall = stats["falls"]
+            below = ("—" if fall["below_random_phase"] is None
+                     else f"{fall['below_random_phase']} of {fall['episodes_after_random_phase']}")
+            lines.append(f"| {env} | {method} | {fall['fall_iqm']:.2f} | {fall['fall_max']:.2f} | {below} |")
     lines += ["", "What each method ran (hyperparameters beyond today's defaults for its environment):", "",
               "| environment | method | algorithm | steps | seeds | settings |", "|---|---|---|---|---|---|"]
     for env, entry in environments.items():

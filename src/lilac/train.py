@@ -255,10 +255,10 @@ class Trainer:
             raise NonFiniteLossError(
                 f"non-finite {', '.join(bad)} after episode {self.episode}; stopping. The last good "
                 f"checkpoint is kept at {self.out / CHECKPOINT_NAME}")
+        logged = self.agent.episode_log()
         row = {"episode": self.episode, "env_steps": self.env_steps, "return": played.episode_return,
-               "length": played.length, "task_index": played.task_index, **task_columns(played.task),
-               **self.agent.episode_log()}
-        return {"row": row, "metrics": metrics}
+               "length": played.length, "task_index": played.task_index, **task_columns(played.task), **logged}
+        return {"row": row, "metrics": metrics, "logged": logged}
 
     def run(self) -> Path:
         from tqdm import tqdm
@@ -276,6 +276,7 @@ class Trainer:
                 row = result["row"]
                 self.log.append({**row, "wall_time_s": round(self.wall_time, 3)})
                 self.scalars.log({"episode/return": row["return"], "episode/length": row["length"],
+                                  **{f"episode/{k}": v for k, v in result["logged"].items()},
                                   **{f"train/{k}": v for k, v in result["metrics"].items()}}, self.env_steps)
                 bar.update(min(row["length"], self.spec.total_steps - bar.n))
                 bar.set_postfix(ep=row["episode"], ret=f"{row['return']:.2f}",

@@ -164,3 +164,13 @@ def test_private_clients_let_environments_coexist():
     first.close()
     assert not pybullet.isConnected(physicsClientId=ids[0]) and pybullet.isConnected(physicsClientId=ids[1])
     second.close()
+
+
+def test_making_a_minitaur_prints_nothing_on_standard_output_but_the_callers_own():
+    import subprocess
+    import sys
+
+    script = ("print('before', flush=True)\nimport gymnasium as gym\nimport lilac\n"
+              "env = gym.make('lilac/MinitaurMass-v0')\nenv.reset(seed=0)\nprint('after')\nenv.close()\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True)
+    assert done.stdout == "before\nafter\n"

@@ -54,11 +54,14 @@ from collections.abc import Sequence
 
 import gymnasium as gym
 import numpy as np
-import pybullet
-import pybullet_data
-from pybullet_utils.bullet_client import BulletClient
 
 from lilac.envs.core import DPMDPEnv, TaskSpec
+from lilac.envs.quiet import native_stdout_silenced
+
+with native_stdout_silenced():
+    import pybullet
+    import pybullet_data
+    from pybullet_utils.bullet_client import BulletClient
 from lilac.envs.schedules import FunctionSchedule, ScheduleLike, Task, sinusoid
 
 EPISODE_STEPS = 100
@@ -161,7 +164,8 @@ class MinitaurMassEnv(DPMDPEnv):
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(8,), dtype=np.float32)
         self._init_lifetime(schedule if schedule is not None else mass_schedule(), oracle,
                             episode_steps, render_mode, oracle_noise)
-        self._client: BulletClient | None = BulletClient(connection_mode=pybullet.DIRECT)
+        with native_stdout_silenced():
+            self._client: BulletClient | None = BulletClient(connection_mode=pybullet.DIRECT)
         self._load_world()
         self._angles = np.zeros(8)
         self._velocities = np.zeros(8)
