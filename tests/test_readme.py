@@ -102,3 +102,24 @@ def test_the_figure5_table_is_the_committed_report():
         entry = report["environments"][environment_of_rate[row[0]]]
         for column, cell in zip(header[1:], row[1:]):
             assert as_number_text(cell) == reported_cell(column, entry), (row[0], column)
+
+
+def test_the_trained_agent_example_plays_lilac_evaluates_returns(tmp_path, capsys):
+    from lilac.evaluate import EvaluationSpec, evaluate
+    from lilac.runconfig import RunSpec, with_current_defaults
+    from lilac.train import train
+
+    # The committed `make run` LILAC, retrained from its config.json on a shorter budget (no checkpoint is
+    # committed).
+    config = json.loads((ROOT / "results/make-run/lilac/config.json").read_text())
+    run = train(RunSpec(env_id=config["env_id"], algo=config["algo"], seed=config["seed"], total_steps=1500,
+                        out=tmp_path / "lilac", env_kwargs=config["env_kwargs"],
+                        overrides=with_current_defaults(config)["hyperparameters"], progress=False,
+                        tensorboard=False))
+    block = next(b for b in python_blocks() if "lilac.load(" in b)
+    assert '"runs/demo/pointreach-25-recommended/lilac"' in block
+    capsys.readouterr()
+    exec(block.replace('"runs/demo/pointreach-25-recommended/lilac"', repr(str(run))), {})  # noqa: S102
+    printed = capsys.readouterr().out.splitlines()
+    expected = evaluate(EvaluationSpec(run, episodes=5))
+    assert printed == [f"episode {row['episode']}: return {row['return']:.2f}" for row in expected]

@@ -87,7 +87,11 @@ def read_checkpoint(path: Path) -> dict[str, Any]:
 def load_checkpoint(path: Path, fingerprint: str) -> dict[str, Any]:
     """Read and check a checkpoint; refuse a corrupt, truncated or mismatched one."""
     state = read_checkpoint(path)
-    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+    found = state.get("format") if isinstance(state, dict) else None
+    if isinstance(found, int) and found > CHECKPOINT_FORMAT:
+        raise RunError(f"checkpoint {path} has format {found}, written by a newer lilac; this one reads format "
+                       f"{CHECKPOINT_FORMAT}: upgrade lilac to read it")
+    if found != CHECKPOINT_FORMAT:
         raise RunError(f"checkpoint {path} is not a lilac checkpoint of format {CHECKPOINT_FORMAT}")
     if state.get("fingerprint") != fingerprint:
         raise RunError(f"checkpoint {path} belongs to a different configuration than "

@@ -130,8 +130,11 @@ def build_parser() -> argparse.ArgumentParser:
                     "OUT/<environment>/<method>/s<seed>. Finished cells are skipped, interrupted ones "
                     "resumed, failing ones recorded in OUT/sweep.json while the others go on: the same "
                     "command again finishes the grid.")
-    sweep.add_argument("file", type=Path, help="experiment file (TOML), e.g. experiments/figure4.toml")
-    sweep.add_argument("--out", type=Path, required=True, help="folder of the grid's run folders")
+    sweep.add_argument("file", nargs="?", default=None,
+                       help="experiment file (TOML), or the name of a grid that ships with lilac: figure4, "
+                            "figure5 (see --list)")
+    sweep.add_argument("--list", action="store_true", help="list the shipped grids and their scales")
+    sweep.add_argument("--out", type=Path, default=None, help="folder of the grid's run folders (required)")
     sweep.add_argument("--scale", default=None, help="budget scale named in the file (default: the file's)")
     sweep.add_argument("--jobs", type=int, default=0, help="cells at a time (0: one per core)")
     sweep.add_argument("--backend", default="local", choices=["local", "ray"],
@@ -241,9 +244,17 @@ def _envs(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from lilac.experiments import load_experiment, parse_seeds
+    from lilac.experiments import load_experiment, parse_seeds, shipped_grids
     from lilac.sweep import SweepOptions, dry_run, failed_cells, selected_cells, summary_line, sweep
 
+    if args.list:
+        for name, path in shipped_grids().items():
+            grid = load_experiment(path)
+            print(f"{name}: {grid.description} (scales: {', '.join(grid.scales)}; default {grid.default_scale})")
+        return 0
+    if args.file is None or args.out is None:
+        raise ValueError("lilac sweep needs an experiment (a file, or a shipped grid's name: see --list) and "
+                         "--out FOLDER")
     experiment = load_experiment(args.file)
     options = SweepOptions(out=args.out, scale=args.scale, jobs=args.jobs, backend=args.backend,
                            ray_address=args.ray_address, only=tuple(args.only),

@@ -31,6 +31,7 @@ import json
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -281,9 +282,28 @@ def parse_experiment(data: Mapping[str, Any], path: Path = Path("<experiment>"))
                       methods)
 
 
-def load_experiment(path: Path) -> Experiment:
-    """Read and check an experiment file; an ``ExperimentError`` names what is wrong."""
-    path = Path(path)
+def shipped_grids() -> dict[str, Path]:
+    """The experiment files that ship with the package (``lilac/grids``), by name: ``figure4`` and so on."""
+    folder = Path(str(resources.files("lilac") / "grids"))
+    return {path.stem: path for path in sorted(folder.glob("*.toml"))}
+
+
+def find_experiment(name_or_path: str | Path) -> Path:
+    """An experiment file given by its path, or a shipped grid given by its name (``figure4``)."""
+    path = Path(name_or_path)
+    if path.exists() or path.suffix or len(path.parts) > 1:
+        return path
+    grids = shipped_grids()
+    if str(name_or_path) not in grids:
+        raise ExperimentError(f"no experiment file {str(name_or_path)!r} and no shipped grid of that name; "
+                              f"the shipped grids: {', '.join(grids)} (`lilac sweep --list` describes them)")
+    return grids[str(name_or_path)]
+
+
+def load_experiment(path: str | Path) -> Experiment:
+    """Read and check an experiment file (a path, or a shipped grid's name); an ``ExperimentError`` names
+    what is wrong."""
+    path = find_experiment(path)
     try:
         data = tomllib.loads(path.read_text())
     except FileNotFoundError:

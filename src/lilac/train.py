@@ -93,7 +93,7 @@ def prepare_run_dir(out: Path, resume: bool) -> None:
 
 
 def restore_run(folder: Path, scratch: Path, threads: int = 1, factory: EnvFactory | None = None,
-                env_kwargs: Mapping[str, Any] | None = None) -> Trainer:
+                env_kwargs: Mapping[str, Any] | None = None, device: str = "cpu") -> Trainer:
     """A run's trainer restored from its last checkpoint without touching its folder: its config and log
     are copied under ``scratch`` (a resume rewinds the log) and its checkpoint is read in place. A run made
     from Python with a factory or objects JSON cannot hold needs them again (``factory``, ``env_kwargs``)."""
@@ -116,7 +116,7 @@ def restore_run(folder: Path, scratch: Path, threads: int = 1, factory: EnvFacto
                    total_steps=config["total_steps"], out=copy, env_kwargs={**recorded, **(env_kwargs or {})},
                    overrides=with_current_defaults(config)["hyperparameters"], threads=threads,
                    progress=False, tensorboard=False, imports=tuple(config.get("imports", [])),
-                   segment_steps=config.get("segment_steps"))
+                   segment_steps=config.get("segment_steps"), device=device)
     return Trainer(spec, resume=True)
 
 
