@@ -6,7 +6,8 @@ forks do differently after it is that change's doing, not another seed's. The fo
 folder: the source's config.json with the changes, its episodes.csv and its checkpoint, rebound to the new
 configuration. ``lilac train ENV --resume --out FORK --total-steps N`` then continues it.
 
-    lilac train lilac/SawyerReach-v0 --seed 3 --env-kwargs '{"rate": 0.4}' --total-steps 12000 --out runs/r04s3
+    lilac train lilac/SawyerReach-v0 --seed 3 --env-kwargs '{"rate": 0.4}' --total-steps 12000 \\
+        --out runs/r04s3
     python benchmarks/fork_run.py runs/r04s3 runs/r04s3-acted --set train_latent=acted
     lilac train lilac/SawyerReach-v0 --resume --out runs/r04s3-acted --total-steps 30000
 

@@ -80,10 +80,12 @@ def stale_prior(agent: LILACAgent, positions: list[int], spread: float) -> dict:
     batch = agent.replay.gather_episodes(positions)
     previous = latents.posterior[[p - 1 for p in positions]].unsqueeze(1)
     with torch.no_grad():
-        stored_prediction, _ = agent.prior(previous, (batch.extras["h"].unsqueeze(0), batch.extras["c"].unsqueeze(0)))
+        stored = (batch.extras["h"].unsqueeze(0), batch.extras["c"].unsqueeze(0))
+        stored_prediction, _ = agent.prior(previous, stored)
         carried, _ = agent.prior(agent.previous_posterior, agent.prior_state)
     resynced = latents.prior.mean
-    return {"stored_state": relative((stored_prediction.mean[:, 0] - resynced[positions]).norm(dim=-1), spread),
+    return {"stored_state": relative((stored_prediction.mean[:, 0] - resynced[positions]).norm(dim=-1),
+                                     spread),
             "carried_state": round(float((carried.mean[0, 0] - resynced[-1]).norm() / spread), 3)}
 
 
@@ -95,9 +97,11 @@ def moving_target(agent: LILACAgent, positions: list[int], spread: float, steps:
     for _ in range(steps):
         moved.update()
     after = moved.replayed_latents()
-    return {"gradient_steps": steps,
-            "posterior": relative((after.posterior[positions] - before.posterior[positions]).norm(dim=-1), spread),
-            "prior": relative((after.prior.mean[positions] - before.prior.mean[positions]).norm(dim=-1), spread)}
+    def moved(later: torch.Tensor, earlier: torch.Tensor) -> dict[str, float]:
+        return relative((later[positions] - earlier[positions]).norm(dim=-1), spread)
+
+    return {"gradient_steps": steps, "posterior": moved(after.posterior, before.posterior),
+            "prior": moved(after.prior.mean, before.prior.mean)}
 
 
 def overlap(agent: LILACAgent, positions: list[int]) -> dict:
@@ -114,7 +118,8 @@ def overlap(agent: LILACAgent, positions: list[int]) -> dict:
             transitions, targets = transition_rows(batch.obs[row], batch.action[row], batch.reward[row],
                                                    batch.next_obs[row])
             read = order[:steps]
-            z = agent.encoder(agent.scales.transition(transitions[read]).unsqueeze(0), torch.ones(1, steps)).mean
+            context = agent.scales.transition(transitions[read]).unsqueeze(0)
+            z = agent.encoder(context, torch.ones(1, steps)).mean
             for name, chosen in (("context", read), ("held_out", order[steps:2 * steps])):
                 nll = agent.decoder.negative_log_likelihood(agent.scales.decoder_input(transitions[chosen]),
                                                             z.expand(len(chosen), -1),
@@ -129,11 +134,11 @@ def scales_change(agent: LILACAgent, other: LILACAgent, positions: list[int], sp
     moved.scales.load_state_dict(other.scales.state_dict())
     moved.replayed = None
     shift = ((own.mean - theirs.mean) / theirs.std).abs()
+    own_latents, other_latents = agent.replayed_latents(), moved.replayed_latents()
+    under_other = other_latents.posterior[positions] - own_latents.posterior[positions]
     return {"std_ratio": [round(float(x), 3) for x in own.std / theirs.std],
             "mean_shift_in_std": round(float(shift.max()), 3),
-            "posterior_under_other_scales": relative(
-                (moved.replayed_latents().posterior[positions] - agent.replayed_latents().posterior[positions])
-                .norm(dim=-1), spread)}
+            "posterior_under_other_scales": relative(under_other.norm(dim=-1), spread)}
 
 
 def measure(folder: Path, against: Path | None, seed: int) -> dict:
@@ -160,7 +165,8 @@ def measure(folder: Path, against: Path | None, seed: int) -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("runs", nargs="+", type=Path, help="LILAC run folders with a checkpoint")
     parser.add_argument("--against", type=Path, help="another checkpoint of the same run, for the scales")
     parser.add_argument("--seed", type=int, default=0)

@@ -186,15 +186,16 @@ def episode_updates(agent, episode_length: int):
 
 def domain_costs(args: argparse.Namespace) -> None:
     """Per domain: updates/s of our SAC and of each LILAC, and each LILAC's cost in SAC updates."""
-    variants = {"lilac": {}, **{name: json.loads(text) for name, text in
-                                (item.split("=", 1) for item in args.lilac)}}
-    report = {"command": "python benchmarks/throughput.py --domains " + " ".join(
-                  [f"--updates {args.updates} --rounds {args.rounds} --threads {args.threads} --episodes "
-                   f"{args.episodes}"] + [f"--lilac {item.split('=', 1)[0]}='{item.split('=', 1)[1]}'"
-                                          for item in args.lilac] + [f"--out {args.out}"]),
+    named = [item.split("=", 1) for item in args.lilac]
+    variants = {"lilac": {}, **{name: json.loads(text) for name, text in named}}
+    command = (["python benchmarks/throughput.py --domains", f"--updates {args.updates}",
+                f"--rounds {args.rounds}", f"--threads {args.threads}", f"--episodes {args.episodes}"]
+               + [f"--envs {' '.join(args.envs)}"] * bool(args.envs)
+               + [f"--lilac {name}='{text}'" for name, text in named] + [f"--out {args.out}"])
+    report = {"command": " ".join(command),
               "machine": machine_facts(args.threads), "episodes": args.episodes, "variants": variants,
               "domains": {}}
-    for env_id in DOMAINS:
+    for env_id in args.envs or DOMAINS:
         agents = {"sac": trained_agent(env_id, "sac", {}, args.episodes)}
         agents.update({name: trained_agent(env_id, "lilac", overrides, args.episodes)
                        for name, overrides in variants.items()})
@@ -215,11 +216,14 @@ def domain_costs(args: argparse.Namespace) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--domains", action="store_true", help="time SAC and LILAC on every domain's preset")
     parser.add_argument("--lilac", action="append", default=[], metavar="NAME=JSON",
                         help="with --domains: a LILAC variant, the recommended one's overrides (repeatable)")
     parser.add_argument("--episodes", type=int, default=100, help="with --domains: random episodes stored")
+    parser.add_argument("--envs", nargs="+", default=None, metavar="ID",
+                        help=f"with --domains: these environments only (default: {', '.join(DOMAINS)})")
     args = timing_arguments(__doc__, 300, 3, "results/throughput.json", parser)
     if args.domains:
         domain_costs(args)

@@ -1,5 +1,5 @@
-"""benchmarks/fork_run.py and benchmarks/latent_drift.py: a run forked from its checkpoint with one change, and
-the distances the drift benchmark measures on a checkpoint."""
+"""benchmarks/fork_run.py and benchmarks/latent_drift.py: a run forked from its checkpoint with one change,
+and the distances the drift benchmark measures on a checkpoint."""
 
 import json
 import math
@@ -53,7 +53,8 @@ def test_the_drift_measures_are_finite_distances_on_a_checkpoint(tmp_path):
     result = latent_drift.measure(late.out, early.out, seed=0)
     assert result["episode"] == 16
     numbers = [result["train_act_gap"]["distance"]["median"], result["context"]["distance"]["median"],
-               result["stale_prior"]["stored_state"]["median"], result["moving_target"]["posterior"]["median"],
+               result["stale_prior"]["stored_state"]["median"],
+               result["moving_target"]["posterior"]["median"],
                result["overlap"]["held_out"], result["scales"]["posterior_under_other_scales"]["median"]]
     assert all(math.isfinite(x) and x >= 0 for x in numbers)
     # One episode's updates move the encoder, so the stored posteriors move.

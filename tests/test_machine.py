@@ -41,3 +41,14 @@ def test_every_run_records_the_machine_it_ran_on(tmp_path):
     train(point_reach_spec(tmp_path, "sac", "run", tiny_overrides("sac"), total_steps=50))
     recorded = json.loads((tmp_path / "run/config.json").read_text())["machine"]
     assert recorded == machine.machine_facts(1)
+
+
+def test_names_what_decides_the_rounding_of_a_runs_rows(tmp_path):
+    flags = write_cpuinfo(tmp_path, "Intel(R) Xeon(R) Processor",
+                          "fpu sse avx2 avx512f avx512_bf16 amx_tile amx_bf16")
+    assert machine.vector_extensions(flags) == ["avx2", "avx512f", "avx512_bf16", "amx_tile", "amx_bf16"]
+    assert machine.vector_extensions(tmp_path / "missing") == []
+    facts = machine.machine_facts(1)
+    assert facts["torch_cpu_capability"] == torch.backends.cpu.get_cpu_capability()
+    # oneDNN names an instruction set on any x86 machine torch runs on.
+    assert facts["onednn_isa"] != "unknown"

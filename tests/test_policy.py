@@ -18,7 +18,8 @@ from tests.runs import point_reach_spec, tiny_overrides
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     folder = tmp_path_factory.mktemp("policy")
-    return {algo: train(point_reach_spec(folder, algo, algo, tiny_overrides(algo))) for algo in ("lilac", "sac")}
+    return {algo: train(point_reach_spec(folder, algo, algo, tiny_overrides(algo)))
+            for algo in ("lilac", "sac")}
 
 
 def play(agent, env, episodes, hand_over=False):

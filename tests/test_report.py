@@ -152,7 +152,8 @@ def test_a_run_that_learns_then_falls_shows_its_fall_and_its_episodes_below_rand
     # The ten -30 episodes, and none of the random phase's own.
     assert run[0].below_random_phase == 10 and run[1].below_random_phase == 0
     out = write_report(tmp_path / "g", tmp_path / "report", reps=200)
-    falls = json.loads((out / "report.json").read_text())["environments"]["Reach"]["methods"]["lilac"]["falls"]
+    report = json.loads((out / "report.json").read_text())
+    falls = report["environments"]["Reach"]["methods"]["lilac"]["falls"]
     assert falls["fall_max"] == pytest.approx(28.0) and falls["below_random_phase"] == 10
     assert falls["episodes_after_random_phase"] == 92
     assert "| Reach | lilac | " in (out / "report.md").read_text()

@@ -10,8 +10,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_a_wheel_ships_the_grids_and_sweeps_one_by_name_from_another_folder(tmp_path):
-    built = subprocess.run([sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "--no-build-isolation",
-                            "--wheel-dir", str(tmp_path / "dist")], capture_output=True, text=True, timeout=300)
+    built = subprocess.run([sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps",
+                            "--no-build-isolation", "--wheel-dir", str(tmp_path / "dist")],
+                           capture_output=True, text=True, timeout=300)
     assert built.returncode == 0, built.stderr
     assert "deprecat" not in (built.stdout + built.stderr).lower()
     [wheel] = (tmp_path / "dist").glob("lilac-*.whl")
@@ -21,14 +22,14 @@ def test_a_wheel_ships_the_grids_and_sweeps_one_by_name_from_another_folder(tmp_
     purelib = subprocess.run([python, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
                              capture_output=True, text=True, check=True).stdout.strip()
     # The wheel's own files, unpacked as pip installs them; its dependencies from this interpreter's
-    # site-packages, added after it on the path (a path line in a .pth file), so the wheel's lilac comes first.
+    # site-packages, added after it on the path (a path line in a .pth file): the wheel's lilac comes first.
     subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "--no-compile", "--target", purelib,
                     str(wheel)], check=True, capture_output=True, timeout=300)
     Path(purelib, "dependencies.pth").write_text("\n".join(site.getsitepackages()) + "\n")
     where = tmp_path / "elsewhere"
     where.mkdir()
-    found = subprocess.run([python, "-c", "import lilac; print(lilac.__file__)"], cwd=where, capture_output=True,
-                           text=True, check=True).stdout
+    found = subprocess.run([python, "-c", "import lilac; print(lilac.__file__)"], cwd=where,
+                           capture_output=True, text=True, check=True).stdout
     assert found.startswith(purelib)
     listed = subprocess.run([python, "-m", "lilac.cli", "sweep", "--list"], cwd=where, capture_output=True,
                             text=True, timeout=300)

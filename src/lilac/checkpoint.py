@@ -89,8 +89,8 @@ def load_checkpoint(path: Path, fingerprint: str) -> dict[str, Any]:
     state = read_checkpoint(path)
     found = state.get("format") if isinstance(state, dict) else None
     if isinstance(found, int) and found > CHECKPOINT_FORMAT:
-        raise RunError(f"checkpoint {path} has format {found}, written by a newer lilac; this one reads format "
-                       f"{CHECKPOINT_FORMAT}: upgrade lilac to read it")
+        raise RunError(f"checkpoint {path} has format {found}, written by a newer lilac; this one reads "
+                       f"format {CHECKPOINT_FORMAT}: upgrade lilac to read it")
     if found != CHECKPOINT_FORMAT:
         raise RunError(f"checkpoint {path} is not a lilac checkpoint of format {CHECKPOINT_FORMAT}")
     if state.get("fingerprint") != fingerprint:

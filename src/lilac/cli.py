@@ -250,7 +250,8 @@ def _sweep(args: argparse.Namespace) -> int:
     if args.list:
         for name, path in shipped_grids().items():
             grid = load_experiment(path)
-            print(f"{name}: {grid.description} (scales: {', '.join(grid.scales)}; default {grid.default_scale})")
+            print(f"{name}: {grid.description} (scales: {', '.join(grid.scales)}; "
+                  f"default {grid.default_scale})")
         return 0
     if args.file is None or args.out is None:
         raise ValueError("lilac sweep needs an experiment (a file, or a shipped grid's name: see --list) and "

@@ -116,7 +116,7 @@ class TrainedAgent:
     def end_episode(self, transitions: Mapping[str, np.ndarray] | None = None) -> None:
         """The episode is over: carry the agent's acting state into the next one (LILAC's prior, fed this
         episode's posterior). ``transitions`` hands over an episode not observed step by step: arrays of the
-        keys ``obs``, ``action``, ``reward``, ``next_obs``, ``terminated`` and ``truncated``, one row a step."""
+        keys ``obs``, ``action``, ``reward``, ``next_obs``, ``terminated``, ``truncated``, a row a step."""
         self._require_episode("end_episode")
         if transitions is not None:
             for step in _rows(transitions):

@@ -497,8 +497,8 @@ def markdown(root: Path, environments: Mapping[str, Any], unfinished: Sequence[R
             lines.append(f"| {env} | " + " | ".join(
                 format_interval(row[o]["point"], row[o]["low"], row[o]["high"]) if o in row else ""
                 for o in others) + " |")
-    lines += ["", "Falls: each run's best tenth's mean return less its final tenth's (IQM across runs, and the "
-                  "largest), and the episodes after the random phase that return less than its mean:", "",
+    lines += ["", "Falls: each run's best tenth's mean return less its final tenth's (IQM across runs, and "
+                  "the largest), and the episodes after the random phase that return less than its mean:", "",
               "| environment | method | fall IQM | largest fall | episodes below the random phase |",
               "|---|---|---|---|---|"]
     for env, entry in environments.items():

@@ -257,7 +257,8 @@ class Trainer:
                 f"checkpoint is kept at {self.out / CHECKPOINT_NAME}")
         logged = self.agent.episode_log()
         row = {"episode": self.episode, "env_steps": self.env_steps, "return": played.episode_return,
-               "length": played.length, "task_index": played.task_index, **task_columns(played.task), **logged}
+               "length": played.length, "task_index": played.task_index, **task_columns(played.task),
+               **logged}
         return {"row": row, "metrics": metrics, "logged": logged}
 
     def run(self) -> Path:

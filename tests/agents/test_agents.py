@@ -412,7 +412,7 @@ def test_acted_latents_are_recomputed_when_the_model_changes_and_carried_in_eval
     # An evaluation changes nothing in the model: each episode carries the prior one step, as training did.
     agent.begin_episode(np.zeros(3), {})
     acted = agent.z_act.clone()
-    for step in range(4):
+    for _ in range(4):
         agent.observe(np.ones(3), np.zeros(2), 1.0, np.ones(3), False, False, {})
     agent.end_evaluation_episode()
     agent.begin_episode(np.zeros(3), {})

@@ -172,5 +172,6 @@ def test_making_a_minitaur_prints_nothing_on_standard_output_but_the_callers_own
 
     script = ("print('before', flush=True)\nimport gymnasium as gym\nimport lilac\n"
               "env = gym.make('lilac/MinitaurMass-v0')\nenv.reset(seed=0)\nprint('after')\nenv.close()\n")
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True)
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120,
+                          check=True)
     assert done.stdout == "before\nafter\n"

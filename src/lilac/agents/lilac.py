@@ -460,9 +460,9 @@ class LILACAgent(OffPolicyAgent):
             return self.replayed
         count = self.replay.num_episodes
         with torch.no_grad():
-            posterior = torch.cat([self.stored_posterior_means(list(range(start, min(start + REPLAY_ENCODING_CHUNK,
-                                                                                       count))))
-                                   for start in range(0, count, REPLAY_ENCODING_CHUNK)]
+            chunks = [list(range(start, min(start + REPLAY_ENCODING_CHUNK, count)))
+                      for start in range(0, count, REPLAY_ENCODING_CHUNK)]
+            posterior = torch.cat([self.stored_posterior_means(chunk) for chunk in chunks]
                                   + [torch.zeros(0, self.config.latent_dim)])
             inputs = torch.cat([torch.zeros(1, self.config.latent_dim), posterior]).unsqueeze(1)
             state, outputs, h, c = self.prior.initial_state(), [], [], []
@@ -476,7 +476,7 @@ class LILACAgent(OffPolicyAgent):
         return self.replayed
 
     def stored_posterior_means(self, positions: list[int]) -> torch.Tensor:
-        """The posterior means of stored episodes, each encoded from all of its transitions, as acting does."""
+        """The posterior means of stored episodes, each encoded from all its transitions, as acting does."""
         batch = self.replay.gather_episodes(positions)
         transitions, _ = transition_rows(batch.obs, batch.action, batch.reward, batch.next_obs)
         return self.encoder(self.scales.transition(transitions), batch.mask).mean
@@ -588,7 +588,8 @@ class LILACAgent(OffPolicyAgent):
         return losses
 
     @staticmethod
-    def model_losses(windows: Windows, kl_loss: torch.Tensor, decoder_loss: torch.Tensor) -> dict[str, torch.Tensor]:
+    def model_losses(windows: Windows, kl_loss: torch.Tensor,
+                     decoder_loss: torch.Tensor) -> dict[str, torch.Tensor]:
         return {"decoder_loss": decoder_loss, "kl": kl_loss,
                 "posterior_std": windows.episodes.posterior.log_std.exp().mean().detach()}
 
@@ -697,7 +698,7 @@ class LILACAgent(OffPolicyAgent):
         return self.episode_decoder_loss(rl.episodes)
 
     def episode_decoder_loss(self, episodes: EncodedEpisodes) -> torch.Tensor:
-        """J_dec per transition on every context transition of ``episodes``, each with its posterior sample."""
+        """J_dec per transition on every context transition of ``episodes``, with its episode's sample."""
         mask = episodes.batch.mask
         nll = self.decoder.negative_log_likelihood(
             self.scales.decoder_input(episodes.transitions),

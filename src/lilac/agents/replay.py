@@ -152,8 +152,8 @@ class EpisodeReplay:
         if self.extras_dim:
             rows = [self.episode_extras[p] for p in positions]
             extras = {k: torch.stack([r[k] for r in rows]) for k in self.extras_dim}
-        return EpisodeBatch(mask=mask, lengths=lengths.float(), extras=extras, positions=torch.tensor(positions),
-                            **fields)
+        return EpisodeBatch(mask=mask, lengths=lengths.float(), extras=extras,
+                            positions=torch.tensor(positions), **fields)
 
     def episode_numbers(self, positions: list[int]) -> list[int]:
         return [self.episodes[p][0] for p in positions]
