@@ -398,6 +398,15 @@ def test_acted_latents_are_the_prior_the_policy_acts_with_under_the_current_mode
     torch.testing.assert_close(step["z"], latents.prior.mean[step["episode"]])
     with pytest.raises(ValueError, match="train_latent='acted' trains on the prior mean"):
         LILACConfig(train_latent="acted", act_latent="sample")
+    # A mix: each transition reads its episode's posterior mean or its prior mean.
+    agent.config.posterior_fraction = 0.5
+    step = agent.acted_batch()
+    hindsight = torch.isclose(step["z"], latents.posterior[step["episode"]]).all(-1)
+    predicted = torch.isclose(step["z"], latents.prior.mean[step["episode"]]).all(-1)
+    assert (hindsight | predicted).all() and 0 < hindsight.sum() < len(hindsight)
+    for bad in ({"posterior_fraction": 0.5}, {"model_every": 2}):
+        with pytest.raises(ValueError, match="needs train_latent='acted'"):
+            LILACConfig(**bad)
 
 
 def test_acted_latents_are_recomputed_when_the_model_changes_and_carried_in_evaluation():

@@ -75,7 +75,8 @@ from lilac.agents.sac import SACConfig, SoftActorCritic
 
 #: Algorithm 1's values of the switches the recommended configuration turns on (``--preset paper``).
 ALGORITHM_1_SWITCHES: dict[str, Any] = {"standardize_obs": False, "rl_episodes": 0, "encoder_pool": "mean",
-                                        "train_latent": "sample", "freeze_scales": False, "model_every": 1}
+                                        "train_latent": "sample", "freeze_scales": False, "model_every": 1,
+                                        "posterior_fraction": 0.0}
 ACT_LATENT_CHOICES = ("mean", "sample")
 TRAIN_LATENT_CHOICES = ("sample", "mean", "prior", "acted")
 #: Stored episodes encoded at once when every episode's latent is recomputed (bounds the memory it takes).
@@ -120,6 +121,8 @@ class LILACConfig(SACConfig):
                                    "its 'mean', the windows' 'prior' mean (needs rl_episodes 0), or 'acted': "
                                    "each stored episode's prior mean as the policy now acts with it, "
                                    "recomputed once per episode over the whole replay")
+    posterior_fraction: float = hp(0.0, "with train_latent 'acted': the fraction of J_Q's and J_pi's "
+                                        "transitions that read their episode's posterior mean, not its prior mean")
     model_every: int = hp(1, "gradient steps per step of the latent model (J_dec, J_KL); above 1 needs "
                               "train_latent 'acted'")
     freeze_scales: bool = hp(False, "the running standardisers stop at learning_starts, so the inputs of "
@@ -144,12 +147,15 @@ class LILACConfig(SACConfig):
                      positive=("latent_dim", "prior_hidden", "episode_windows", "window_length",
                                "filter_every", "context_steps", "lr_encoder", "lr_decoder", "lr_prior",
                                "model_every"),
-                     non_negative=("prior_burn_in", "rl_episodes"),
+                     non_negative=("prior_burn_in", "rl_episodes"), unit=("posterior_fraction",),
                      widths=("encoder_hidden",), widths_or_empty=("encoder_pool_hidden", "decoder_hidden"))
         if self.train_latent == "acted" and (self.act_latent != "mean" or self.filter_within_episode):
             raise ValueError("train_latent='acted' trains on the prior mean the policy acts with, so it "
                              f"needs act_latent='mean' (got {self.act_latent!r}) and "
                              f"filter_within_episode=False (got {self.filter_within_episode!r})")
+        if self.posterior_fraction and self.train_latent != "acted":
+            raise ValueError(f"posterior_fraction={self.posterior_fraction} mixes posteriors into the acted "
+                             f"latents, so it needs train_latent='acted' (got {self.train_latent!r})")
         if self.model_every > 1 and self.train_latent != "acted":
             raise ValueError(f"model_every={self.model_every} needs train_latent='acted' (got "
                              f"{self.train_latent!r}): the other latents come from the model's own encoding")
@@ -681,7 +687,14 @@ class LILACAgent(OffPolicyAgent):
         """``batch_size`` transitions drawn uniformly from the replay, each with the prior mean its episode is
         acted with under the model of this episode's updates."""
         step = self.replay.sample_transitions(self.config.batch_size, self.generator, with_episodes=True)
-        return {**step, "z": self.update_latents.prior.mean[step["episode"]]}
+        latents = self.update_latents
+        z = latents.prior.mean[step["episode"]]
+        if self.config.posterior_fraction:
+            # Hindsight beside prediction: the actor and critic see where an episode's latent ends up, and
+            # the kind of latent they act with.
+            hindsight = random_draw(torch.rand, len(z), generator=self.generator) < self.config.posterior_fraction
+            z = torch.where(hindsight.unsqueeze(-1), latents.posterior[step["episode"]], z)
+        return {**step, "z": z}
 
     def batch_decoder_loss(self, rl: RLEpisodes, step: dict[str, torch.Tensor]) -> torch.Tensor:
         """J_dec per transition on the RL batch's transitions, each with its episode's posterior sample: the
