@@ -122,7 +122,8 @@ class LILACConfig(SACConfig):
                                    "each stored episode's prior mean as the policy now acts with it, "
                                    "recomputed once per episode over the whole replay")
     posterior_fraction: float = hp(0.0, "with train_latent 'acted': the fraction of J_Q's and J_pi's "
-                                        "transitions that read their episode's posterior mean, not its prior mean")
+                                        "transitions that read their episode's posterior mean, not its "
+                                        "prior mean")
     model_every: int = hp(1, "gradient steps per step of the latent model (J_dec, J_KL); above 1 needs "
                               "train_latent 'acted'")
     freeze_scales: bool = hp(False, "the running standardisers stop at learning_starts, so the inputs of "
@@ -692,7 +693,8 @@ class LILACAgent(OffPolicyAgent):
         if self.config.posterior_fraction:
             # Hindsight beside prediction: the actor and critic see where an episode's latent ends up, and
             # the kind of latent they act with.
-            hindsight = random_draw(torch.rand, len(z), generator=self.generator) < self.config.posterior_fraction
+            drawn = random_draw(torch.rand, len(z), generator=self.generator)
+            hindsight = drawn < self.config.posterior_fraction
             z = torch.where(hindsight.unsqueeze(-1), latents.posterior[step["episode"]], z)
         return {**step, "z": z}
 
