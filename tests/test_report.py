@@ -157,3 +157,16 @@ def test_a_run_that_learns_then_falls_shows_its_fall_and_its_episodes_below_rand
     assert falls["fall_max"] == pytest.approx(28.0) and falls["below_random_phase"] == 10
     assert falls["episodes_after_random_phase"] == 92
     assert "| Reach | lilac | " in (out / "report.md").read_text()
+
+
+def test_a_report_of_one_method_leaves_the_callers_matplotlib_as_it_was(tmp_path):
+    import matplotlib
+
+    backend = matplotlib.get_backend()
+    for method in ("sac", "lilac"):
+        grid(tmp_path / method, {method: [-10.0, -11.0, -12.0]})
+        out = write_report(tmp_path / method, tmp_path / f"report-{method}", reps=200)
+        assert matplotlib.get_backend() == backend
+        assert (out / "learning_curves.png").stat().st_size > 0
+        text = (out / "report.md").read_text()
+        assert f"| Reach | {method} |" in text and "Probability that" not in text and "|  |" not in text

@@ -76,15 +76,11 @@ def mean_and_spread(curves: list[tuple[np.ndarray, np.ndarray]], points: int = 2
 
 
 def save_figure(fig: Any, output: Path) -> Path:
-    """Write a matplotlib figure as a PNG atomically (a temporary file renamed over ``output``), then
-    close it."""
-    import matplotlib.pyplot as plt
-
+    """Write a matplotlib figure as a PNG atomically (a temporary file renamed over ``output``)."""
     output = Path(output)
     output.parent.mkdir(parents=True, exist_ok=True)
     tmp = output.with_name(f".{output.stem}.tmp.png")
     fig.savefig(tmp, dpi=120)
-    plt.close(fig)
     tmp.replace(output)
     return output
 
@@ -94,14 +90,13 @@ TITLE_WIDTH = 70
 
 
 def plot_runs(paths: Iterable[Path], output: Path, smooth: int = 10, title: str | None = None) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     grouped = curves_by_algorithm(find_runs(paths), smooth)
     envs = sorted(grouped)
-    fig, axes = plt.subplots(1, len(envs), figsize=(6 * len(envs), 4), squeeze=False)
+    # A Figure of its own, not pyplot's: plotting leaves the caller's backend and open figures alone.
+    fig = Figure(figsize=(6 * len(envs), 4))
+    axes = fig.subplots(1, len(envs), squeeze=False)
     for ax, env_id in zip(axes[0], envs):
         for algo in sorted(grouped[env_id]):
             curves = grouped[env_id][algo]

@@ -379,16 +379,15 @@ def color(method: str, algo: str) -> str | None:
 
 def plot_learning_curves(table: Mapping[str, Mapping[str, list[Run]]], drawn: Mapping[str, Any],
                          out: Path) -> list[Path]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     envs = list(drawn)
     columns = min(len(envs), 5)
     rows = math.ceil(len(envs) / columns)
-    # Wide enough for the legend of five methods beneath even a single panel.
-    fig, axes = plt.subplots(rows, columns, figsize=(max(4.2 * columns, 8.0), 3.4 * rows), squeeze=False)
+    # Wide enough for the legend of five methods beneath even a single panel. A Figure of its own, not
+    # pyplot's: drawing a report leaves the caller's backend and open figures as they were.
+    fig = Figure(figsize=(max(4.2 * columns, 8.0), 3.4 * rows))
+    axes = fig.subplots(rows, columns, squeeze=False)
     for ax, env in zip(axes.flat, envs):
         for method, line in drawn[env].items():
             algo = table[env][method][0].algo
@@ -417,12 +416,10 @@ def plot_learning_curves(table: Mapping[str, Mapping[str, list[Run]]], drawn: Ma
 
 def plot_rate_sweep(table: Mapping[str, Mapping[str, list[Run]]], rates: Mapping[str, float],
                     environments: Mapping[str, Any], out: Path) -> list[Path]:
-    import matplotlib
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(5, 3.6))
+    fig = Figure(figsize=(5, 3.6))
+    ax = fig.subplots()
     methods = method_order(sorted({m for env in table.values() for m in env}))
     for method in methods:
         points = sorted((rates[env], environments[env]["methods"][method]) for env in table
@@ -442,10 +439,8 @@ def plot_rate_sweep(table: Mapping[str, Mapping[str, list[Run]]], rates: Mapping
 
 
 def save_both(fig: Any, stem: Path) -> list[Path]:
-    """The figure as PNG and SVG, each written whole, then closed."""
+    """The figure as PNG and SVG, each written whole."""
     import io
-
-    import matplotlib.pyplot as plt
 
     paths = []
     for suffix, options in ((".png", {"dpi": 130}), (".svg", {})):
@@ -454,7 +449,6 @@ def save_both(fig: Any, stem: Path) -> list[Path]:
         path = stem.with_suffix(suffix)
         atomic_write_bytes(path, buffer.getvalue())
         paths.append(path)
-    plt.close(fig)
     return paths
 
 
@@ -489,6 +483,8 @@ def markdown(root: Path, environments: Mapping[str, Any], unfinished: Sequence[R
         lines.append("| " + " | ".join(cells) + " |")
     for method in lilacs:
         others = [m for m in methods if m != method]
+        if not others:  # a folder of one method has nothing to compare it with
+            continue
         lines += ["",
                   f"Probability that a run of {method} ends above a run of each method (95% interval):", "",
                   "| environment | " + " | ".join(others) + " |", "|" + "---|" * (len(others) + 1)]
