@@ -136,8 +136,14 @@ def main() -> None:
         tmp.replace(args.out)
         return
     record = json.loads(args.check.read_text())
-    if record["machine"]["processor"] != machine_facts(1)["processor"]:
-        print(f"note: the record was made on {record['machine']['processor']}; rounding may differ here")
+    here = machine_facts(1)
+    # What decides the rounding: the processor, its vector extensions and the kernels torch and oneDNN pick.
+    deciding = ("processor", "vector_extensions", "torch_cpu_capability", "onednn_isa")
+    unlike = [f"{key} {record['machine'].get(key, 'not recorded')!r} there, {here[key]!r} here"
+              for key in deciding if record["machine"].get(key) != here[key]]
+    if unlike:
+        print(f"note: the record was made on another kind of machine ({'; '.join(unlike)}); LILAC's rows may "
+              f"round differently here")
     new = sorted(name for name in prints if name not in record["fingerprints"])
     compared = {name: value for name, value in prints.items() if name not in new}
     differ = sorted(name for name, value in compared.items() if record["fingerprints"][name] != value)

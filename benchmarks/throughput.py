@@ -190,7 +190,7 @@ def domain_costs(args: argparse.Namespace) -> None:
     variants = {"lilac": {}, **{name: json.loads(text) for name, text in named}}
     command = (["python benchmarks/throughput.py --domains", f"--updates {args.updates}",
                 f"--rounds {args.rounds}", f"--threads {args.threads}", f"--episodes {args.episodes}"]
-               + [f"--envs {' '.join(args.envs)}"] * bool(args.envs)
+               + ([f"--envs {' '.join(args.envs)}"] if args.envs else [])
                + [f"--lilac {name}='{text}'" for name, text in named] + [f"--out {args.out}"])
     report = {"command": " ".join(command),
               "machine": machine_facts(args.threads), "episodes": args.episodes, "variants": variants,

@@ -263,3 +263,18 @@ def test_a_cell_of_another_budget_is_continued_or_refused_never_started_over(tmp
     error = json.loads((tmp_path / "grid/sweep.json").read_text())["cells"]["reach/sac/s0"]["error"]
     assert "a run continued to 200 steps, not the 100 this scale asks" in error
     assert rows(tmp_path / "grid/reach/sac/s0") == hand
+
+
+def test_the_last_logged_row_is_read_from_the_end_of_a_long_or_short_log(tmp_path):
+    from lilac.sweep import last_logged
+
+    folder = tmp_path / "cell"
+    folder.mkdir()
+    assert last_logged(folder) == (0, None)
+    wide = ",".join(f"latent_{k}" for k in range(200))
+    for rows in (1, 3, 2000):
+        lines = [f"episode,env_steps,{wide},wall_time_s"]
+        lines += [f"{k},{25 * k},{','.join(['0.123456789'] * 200)},{0.5 * k}" for k in range(1, rows + 1)]
+        # A row cut by a crash mid-write is not read.
+        (folder / "episodes.csv").write_text("\n".join(lines) + "\n" + "9999,99")
+        assert last_logged(folder) == (25 * rows, 0.5 * rows)

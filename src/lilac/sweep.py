@@ -82,6 +82,28 @@ def steps_logged(folder: Path) -> int:
     return logged[-1] if logged else 0
 
 
+def last_logged(folder: Path) -> tuple[int, float | None]:
+    """The environment steps and training seconds of the last complete row of ``folder/episodes.csv`` ((0,
+    None) when there is none), read from the file's end: the progress line asks for every cell at each
+    update, and a long cell's log runs to tens of thousands of rows."""
+    try:
+        with open(folder / "episodes.csv", "rb") as handle:
+            header = handle.readline().decode().strip().split(",")
+            handle.seek(0, os.SEEK_END)
+            size = handle.tell()
+            handle.seek(max(0, size - TAIL_BYTES))
+            tail = handle.read().decode(errors="replace").split("\n")
+    except FileNotFoundError:
+        return 0, None
+    # The last piece is partial or empty (each row ends in a newline), the first may be cut by the seek.
+    for line in reversed(tail[1:-1] if size > TAIL_BYTES else tail[:-1]):
+        row = dict(zip(header, line.strip().split(",")))
+        with contextlib.suppress(KeyError, ValueError):
+            return int(row["env_steps"]), float(row["wall_time_s"])
+    # Rows wider than the tail (a log of thousands of columns): read the whole file.
+    return (steps_logged(folder), wall_time_logged(folder)) if size > TAIL_BYTES else (0, None)
+
+
 def wall_time_logged(folder: Path) -> float | None:
     """Training seconds the run's log reports (its last row's ``wall_time_s``), if any."""
     try:
@@ -113,7 +135,6 @@ def identity_mismatch(cell: Cell, root: Path) -> str | None:
     """Why the run in ``cell``'s folder is not the cell's run, or None when it is."""
     from lilac.runconfig import (
         RunError,
-        RunSpec,
         build_config,
         config_fingerprint,
         read_config,
@@ -123,10 +144,7 @@ def identity_mismatch(cell: Cell, root: Path) -> str | None:
     folder = cell.folder(root)
     try:
         stored = with_current_defaults(read_config(folder / "config.json"))
-        expected, _ = build_config(RunSpec(env_id=cell.env_id, algo=cell.algo, seed=cell.seed,
-                                           env_kwargs=dict(cell.env_kwargs), overrides=dict(cell.overrides),
-                                           preset=cell.preset, imports=cell.imports,
-                                           segment_steps=cell.segment_steps))
+        expected, _ = build_config(cell_spec(cell))
     except (RunError, ValueError, TypeError) as error:
         return str(error)
     if config_fingerprint(stored) == config_fingerprint(expected):
@@ -217,19 +235,26 @@ def run_cell(cell: Mapping[str, Any], root: str, threads: int = 1, checkpoint_in
         return {"state": "failed", "error": f"cannot prepare {folder}: {error.strerror or error}"}
 
 
+def cell_spec(cell: Cell, **settings: Any) -> Any:
+    """The ``RunSpec`` that trains ``cell``, with the run's other ``settings`` (its folder, threads, ...)."""
+    from lilac.runconfig import RunSpec
+
+    return RunSpec(env_id=cell.env_id, algo=cell.algo, seed=cell.seed, total_steps=cell.total_steps,
+                   env_kwargs=dict(cell.env_kwargs), overrides=dict(cell.overrides), preset=cell.preset,
+                   imports=tuple(cell.imports), segment_steps=cell.segment_steps, **settings)
+
+
 def train_cell(cell: Cell, root: Path, folder: Path, threads: int, checkpoint_interval_s: float,
                wait_if_held: bool) -> dict:
-    from lilac.runconfig import RunError, RunSpec
+    from lilac.runconfig import RunError
     from lilac.train import train
 
     started = time.perf_counter()
     with cell_lock(folder, wait=wait_if_held), output_to(folder.parent / f"{folder.name}.{LOG_NAME}"):
         if cell_status(cell, root) == "done":
             return {"state": "done", "steps": steps_logged(folder), "wall_time_s": wall_time_logged(folder)}
-        spec = RunSpec(env_id=cell.env_id, algo=cell.algo, seed=cell.seed, total_steps=cell.total_steps,
-                       out=folder, env_kwargs=dict(cell.env_kwargs), overrides=dict(cell.overrides),
-                       preset=cell.preset, checkpoint_interval_s=checkpoint_interval_s, threads=threads,
-                       progress=False, imports=tuple(cell.imports), segment_steps=cell.segment_steps)
+        spec = cell_spec(cell, out=folder, checkpoint_interval_s=checkpoint_interval_s, threads=threads,
+                         progress=False)
         try:
             train(spec, resume=(folder / "config.json").exists())
         except (RunError, ValueError, TypeError, OSError) as error:
@@ -299,8 +324,7 @@ class Progress:
         """Training seconds per environment step, by algorithm, over the cells that have logged any."""
         spent: dict[str, list[float]] = {}
         for cell in self.cells:
-            folder = cell.folder(self.root)
-            steps, seconds = steps_logged(folder), wall_time_logged(folder)
+            steps, seconds = last_logged(cell.folder(self.root))
             if steps and seconds:
                 pair = spent.setdefault(cell.algo, [0.0, 0.0])
                 pair[0] += seconds
@@ -312,7 +336,7 @@ class Progress:
         if not rates:
             return "ETA unknown until a cell has logged"
         fallback = max(rates.values())
-        left = sum(max(0, c.total_steps - steps_logged(c.folder(self.root))) * rates.get(c.algo, fallback)
+        left = sum(max(0, c.total_steps - last_logged(c.folder(self.root))[0]) * rates.get(c.algo, fallback)
                    for c in self.cells if states.get(c.key) not in ("done", "failed"))
         return f"ETA {format_duration(left / max(1, self.jobs))}"
 
@@ -345,6 +369,8 @@ def _die_with_parent() -> None:
 #: Times a cell is tried again after its worker died (the out-of-memory killer, a kill), as Ray's task
 #: retries.
 WORKER_RETRIES = 2
+#: Bytes read from the end of a log for its last row: several rows of the widest log (LILAC's 40-d latents).
+TAIL_BYTES = 16_384
 
 
 def new_pool(jobs: int) -> ProcessPoolExecutor:
@@ -441,7 +467,7 @@ def run_ray(cells: list[Cell], options: SweepOptions, on_result: Callable[[Cell,
         first_line = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
         raise SweepError(f"cannot start or reach {where}: {first_line}") from None
     try:
-        task = ray.remote(num_cpus=options.threads, max_retries=2)(run_cell)
+        task = ray.remote(num_cpus=options.threads, max_retries=WORKER_RETRIES)(run_cell)
         pending = {}
 
         def submit(cell: Cell, wait_if_held: bool) -> None:

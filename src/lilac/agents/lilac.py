@@ -51,6 +51,12 @@ Options off by default:
 - ``decode_context``: J_dec scores every context transition of the RL episodes, not the SAC batch's.
 - ``filter_within_episode``: every ``filter_every`` steps the partial episode's posterior is fused with the
   prior (a product of Gaussians, a heuristic: q was trained towards the prior, so the prior counts twice).
+- ``train_latent="acted"``: J_Q and J_pi read each stored episode's prior mean as the current model would
+  act with it (``ReplayedLatents``: every stored episode encoded whole and the current LSTM re-run over their
+  posterior means, once per model change); acting reads the same re-run, and J_Q sends no gradient into q.
+  With it, ``posterior_fraction`` mixes posterior means into the RL batch and ``model_every`` K steps the
+  latent model every K gradient steps.
+- ``freeze_scales``: the running standardisers stop when learning starts.
 """
 
 from __future__ import annotations
