@@ -54,7 +54,7 @@ def main() -> None:
         spec = RunSpec(env_id="lilac/PointReach-v0", algo="lilac", seed=0, total_steps=10**9,
                        out=Path(folder) / "run", env_kwargs={"episode_steps": args.episode_steps},
                        overrides=SETTINGS, preset="paper", progress=False, tensorboard=False)
-        trainer = Trainer(spec)
+        trainer = Trainer.start(spec)
         samples: dict[int, tuple[float, float, float]] = {}
         for _ in range(args.episodes):
             cpu, wall = time.process_time(), time.perf_counter()

@@ -64,7 +64,7 @@ def lifetime(tmp_path, name, steps):
     spec = RunSpec(env_id="lilac/PointReach-v0", algo="lilac", seed=0, total_steps=steps, out=tmp_path / name,
                    env_kwargs={"episode_steps": 25}, overrides=SETTINGS, preset="paper", progress=False,
                    tensorboard=False)
-    trainer = Trainer(spec)
+    trainer = Trainer.start(spec)
     while trainer.env_steps < steps:
         trainer.run_episode()
     return trainer
@@ -110,7 +110,7 @@ def final_return(tmp_path, algo, seed):
     spec = RunSpec(env_id="lilac/PointReach-v0", algo=algo, seed=seed, total_steps=RETURNS_STEPS,
                    out=tmp_path / f"{algo}-s{seed}", env_kwargs={"episode_steps": 25},
                    overrides=RETURNS_COMMON, progress=False, tensorboard=False)
-    trainer = Trainer(spec)
+    trainer = Trainer.start(spec)
     returns = []
     while trainer.env_steps < RETURNS_STEPS:
         returns.append(trainer.run_episode()["row"]["return"])

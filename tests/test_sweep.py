@@ -272,9 +272,9 @@ def test_the_last_logged_row_is_read_from_the_end_of_a_long_or_short_log(tmp_pat
     folder.mkdir()
     assert last_logged(folder) == (0, None)
     wide = ",".join(f"latent_{k}" for k in range(200))
-    for rows in (1, 3, 2000):
+    for count in (1, 3, 2000):
         lines = [f"episode,env_steps,{wide},wall_time_s"]
-        lines += [f"{k},{25 * k},{','.join(['0.123456789'] * 200)},{0.5 * k}" for k in range(1, rows + 1)]
+        lines += [f"{k},{25 * k},{','.join(['0.123456789'] * 200)},{0.5 * k}" for k in range(1, count + 1)]
         # A row cut by a crash mid-write is not read.
         (folder / "episodes.csv").write_text("\n".join(lines) + "\n" + "9999,99")
-        assert last_logged(folder) == (25 * rows, 0.5 * rows)
+        assert last_logged(folder) == (25 * count, 0.5 * count)

@@ -303,7 +303,7 @@ def test_a_full_disk_keeps_the_last_checkpoint_and_leaves_no_temporary_file(tmp_
     train(whole)
     spec = point_reach_spec(tmp_path, "sac", "full", tiny_overrides("sac"), total_steps=300,
                             checkpoint_interval_s=0)
-    Trainer(dataclasses.replace(spec, stop_after_episodes=4)).run()
+    Trainer.start(dataclasses.replace(spec, stop_after_episodes=4)).run()
     real_fsync = lilac.io.os.fsync
 
     def disk_full(fd):

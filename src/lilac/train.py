@@ -117,47 +117,19 @@ def restore_run(folder: Path, scratch: Path, threads: int = 1, factory: EnvFacto
                    overrides=with_current_defaults(config)["hyperparameters"], threads=threads,
                    progress=False, tensorboard=False, imports=tuple(config.get("imports", [])),
                    segment_steps=config.get("segment_steps"), device=device)
-    return Trainer(spec, resume=True)
+    return Trainer.resume(spec)
 
 
 class Trainer:
-    """One run's state and loop."""
+    """One run's state and loop. ``Trainer.start(spec)`` begins a run, ``Trainer.resume(spec)`` continues the
+    one in ``spec.out`` from its checkpoint; the loop does not know which way it began."""
 
-    def __init__(self, spec: RunSpec, resume: bool = False):
+    def __init__(self, spec: RunSpec, config: dict[str, Any], hyper: Any, fingerprint: str):
+        """The run's environment, agent and log, set up from its resolved ``config``; ``start`` and
+        ``resume`` then give it its first state."""
         self.out = Path(spec.out)
-        if resume and spec.preset != "default":
-            raise RunError(f"preset {spec.preset!r} chooses a new run's hyperparameters; a resumed run keeps "
-                           f"those it was trained with, so leave the preset out of a resume")
-        if resume:
-            prepare_run_dir(self.out, resume)
-            stored = read_config(self.out / "config.json")
-            # The modules that register the run's environment, before its id is looked up.
-            spec = dataclasses.replace(spec, imports=spec.imports or tuple(stored.get("imports", [])))
-            if stored.get("env_factory") and spec.env_id == stored["env_id"]:
-                spec = dataclasses.replace(spec, env_id=import_factory(stored["env_id"]))
-        validate_spec(spec)
         self.spec = spec
-        if not resume:
-            prepare_run_dir(self.out, resume)
-        else:
-            check_identity(stored, spec)
-            trained = with_current_defaults(stored)
-            # What the command leaves out, the run keeps: a resume needs no setting repeated.
-            spec = dataclasses.replace(spec, overrides={**trained["hyperparameters"], **spec.overrides},
-                                       env_kwargs={**stored["env_kwargs"], **spec.env_kwargs},
-                                       segment_steps=spec.segment_steps or stored.get("segment_steps"))
-            self.spec = spec
-        config, hyper = build_config(spec)
-        if resume:
-            if config_fingerprint(trained) != config_fingerprint(config):
-                raise RunError(f"--resume with a configuration different from {self.out}/config.json "
-                               f"({describe_differences(trained, config)}); "
-                               f"pass the same environment, algorithm and seed, and no other hyperparameters")
-            config["total_steps"] = spec.total_steps
-            # The run keeps its own config.json and fingerprint, so that its checkpoints stay its own.
-            self.fingerprint = config_fingerprint(stored)
-        else:
-            self.fingerprint = config_fingerprint(config)
+        self.fingerprint = fingerprint
         self.device = resolve_device(spec.device)
         config["device"] = self.device
         self.config = config
@@ -171,24 +143,63 @@ class Trainer:
         with self.on_device():
             self.agent = make_agent(spec, self.env, hyper)
         self.obs, self.info = first_reset(self.env, config, spec.seed)
-        if not resume:
-            # Written once the environment, the agent and the first task exist: a start that fails
-            # leaves no run behind that would refuse the corrected command.
-            atomic_write_bytes(self.out / "config.json", json.dumps(config, indent=2).encode())
         self.log = EpisodeLog(self.out / "episodes.csv")
         self.episode = 0
         self.env_steps = 0
         self.wall_time = 0.0
         self.needs_reset = False
-        if resume and (self.out / CHECKPOINT_NAME).exists():
-            with self.on_device():
-                self._restore(load_checkpoint(self.out / CHECKPOINT_NAME, self.fingerprint))
+
+    @classmethod
+    def start(cls, spec: RunSpec) -> Trainer:
+        """A new run in ``spec.out``, which must hold none."""
+        validate_spec(spec)
+        prepare_run_dir(Path(spec.out), resume=False)
+        config, hyper = build_config(spec)
+        trainer = cls(spec, config, hyper, config_fingerprint(config))
+        # Written once the environment, the agent and the first task exist: a start that fails leaves no run
+        # behind that would refuse the corrected command.
+        atomic_write_bytes(trainer.out / "config.json", json.dumps(config, indent=2).encode())
+        trainer.log.rewind(0, None)
+        trainer.scalars = Scalars(trainer.out / "tb", spec.tensorboard, None)
+        return trainer
+
+    @classmethod
+    def resume(cls, spec: RunSpec) -> Trainer:
+        """The run in ``spec.out`` continued from its checkpoint, with the settings it was trained with (what
+        ``spec`` leaves out, the run keeps) and ``spec``'s step budget; from the start if it has none yet."""
+        if spec.preset != "default":
+            raise RunError(f"preset {spec.preset!r} chooses a new run's hyperparameters; a resumed run keeps "
+                           f"those it was trained with, so leave the preset out of a resume")
+        out = Path(spec.out)
+        prepare_run_dir(out, resume=True)
+        stored = read_config(out / "config.json")
+        # The modules that register the run's environment, before its id is looked up.
+        spec = dataclasses.replace(spec, imports=spec.imports or tuple(stored.get("imports", [])))
+        if stored.get("env_factory") and spec.env_id == stored["env_id"]:
+            spec = dataclasses.replace(spec, env_id=import_factory(stored["env_id"]))
+        validate_spec(spec)
+        check_identity(stored, spec)
+        trained = with_current_defaults(stored)
+        spec = dataclasses.replace(spec, overrides={**trained["hyperparameters"], **spec.overrides},
+                                   env_kwargs={**stored["env_kwargs"], **spec.env_kwargs},
+                                   segment_steps=spec.segment_steps or stored.get("segment_steps"))
+        config, hyper = build_config(spec)
+        if config_fingerprint(trained) != config_fingerprint(config):
+            raise RunError(f"--resume with a configuration different from {out}/config.json "
+                           f"({describe_differences(trained, config)}); "
+                           f"pass the same environment, algorithm and seed, and no other hyperparameters")
+        config["total_steps"] = spec.total_steps
+        # The run keeps its own config.json and fingerprint, so that its checkpoints stay its own.
+        trainer = cls(spec, config, hyper, config_fingerprint(stored))
+        if (out / CHECKPOINT_NAME).exists():
+            with trainer.on_device():
+                trainer._restore(load_checkpoint(out / CHECKPOINT_NAME, trainer.fingerprint))
         else:
-            if resume:
-                print(f"lilac: {self.out} has no checkpoint yet (the run stopped before its first); "
-                      f"starting it from the beginning", file=sys.stderr)
-            self.log.rewind(0, None)
-        self.scalars = Scalars(self.out / "tb", spec.tensorboard, self.env_steps if resume else None)
+            print(f"lilac: {out} has no checkpoint yet (the run stopped before its first); "
+                  f"starting it from the beginning", file=sys.stderr)
+            trainer.log.rewind(0, None)
+        trainer.scalars = Scalars(out / "tb", spec.tensorboard, trainer.env_steps)
+        return trainer
 
     # -- checkpoints ---------------------------------------------------------------------------
     def _checkpoint(self) -> None:
@@ -311,4 +322,4 @@ def matmul_precision(precision: str) -> Iterator[None]:
 
 def train(spec: RunSpec, resume: bool = False) -> Path:
     """Train (or continue) one run; returns its folder."""
-    return Trainer(spec, resume).run()
+    return (Trainer.resume(spec) if resume else Trainer.start(spec)).run()

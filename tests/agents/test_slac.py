@@ -337,7 +337,7 @@ def small_spec(tmp_path, name, **kwargs):
 
 
 def test_smoke_and_same_seed_same_rows(tmp_path):
-    trainer = Trainer(small_spec(tmp_path, "a"))
+    trainer = Trainer.start(small_spec(tmp_path, "a"))
     trainer.run()
     first = rows(trainer.out)
     assert len(first) == 10 and int(first[-1]["env_steps"]) == 250
