@@ -44,6 +44,10 @@ def test_outputs(tmp_path):
     table = rows(folder)
     assert len(table) == 12
     assert {"episode", "env_steps", "return", "task_goal_0", "prior_mean_0"} <= set(table[0])
+    # What tells a LILAC run's latents leaving the region they were trained on, and its inputs' units moving.
+    diagnostics = ("prior_norm", "posterior_norm", "prior_posterior_distance", "observation_spread",
+                   "transition_spread", "target_spread")
+    assert all(float(table[-1][name]) >= 0 for name in diagnostics)
     assert [int(r["episode"]) for r in table] == list(range(1, 13))
     assert int(table[-1]["env_steps"]) == 300
     assert (folder / CHECKPOINT_NAME).exists()
