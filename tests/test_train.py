@@ -79,6 +79,20 @@ def test_resume_reproduces_uninterrupted_run(tmp_path, algo):
     assert rows(spec.out) == whole
 
 
+def test_a_lilac_on_acted_latents_resumes_exactly(tmp_path):
+    # The replay's latents are not checkpointed: the resumed run recomputes them from the same weights,
+    # scales and episodes, to the same rows.
+    acted = {**SMALL_LILAC, "train_latent": "acted", "freeze_scales": True, "model_every": 3,
+             "posterior_fraction": 0.5}
+    whole = rows(train(small_spec(tmp_path, name="whole", overrides=acted)))
+    spec = small_spec(tmp_path, name="split", overrides=acted, stop_after_episodes=5)
+    train(spec)
+    spec.stop_after_episodes = None
+    train(spec, resume=True)
+    assert rows(spec.out) == whole
+    assert whole != rows(train(small_spec(tmp_path, name="mean")))
+
+
 def test_resume_keeps_the_runs_own_settings(tmp_path):
     whole, spec = stopped_run(tmp_path, "lilac")
     spec.overrides, spec.env_kwargs = {}, {}
