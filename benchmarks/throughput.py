@@ -43,18 +43,24 @@ LATE_GRADIENT_STEP = 60_000
 HIDDEN, BATCH = [256, 256], 256
 
 
+def random_episode(agent, env, obs, info, rng: np.random.Generator) -> tuple[np.ndarray, dict, bool]:
+    """One episode of uniform random actions into ``agent``'s recorder (an Open World segment ends where the
+    next begins, with no reset); where it left the environment and whether it ended."""
+    agent.begin_episode(obs, info)
+    while True:
+        action = rng.uniform(env.action_space.low, env.action_space.high).astype(np.float32)
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        agent.record(obs, action, reward, next_obs, terminated, truncated, info)
+        obs = next_obs
+        if terminated or truncated or info.get("segment_start"):
+            return obs, info, bool(terminated or truncated)
+
+
 def fill_with_random_episodes(agent, env, episodes: int, seed: int) -> None:
     rng = np.random.default_rng(seed)
     obs, info = env.reset(seed=seed)
     for number in range(1, episodes + 1):
-        agent.begin_episode(obs, info)
-        while True:
-            action = rng.uniform(env.action_space.low, env.action_space.high).astype(np.float32)
-            next_obs, reward, terminated, truncated, info = env.step(action)
-            agent.record(obs, action, reward, next_obs, terminated, truncated, info)
-            obs = next_obs
-            if terminated or truncated:
-                break
+        obs, info, _ = random_episode(agent, env, obs, info, rng)
         agent.replay.add_episode(number, agent.recorder.arrays(),
                                  extras=_lstm_extras(agent))
         obs, info = env.reset()
@@ -112,6 +118,19 @@ def acting_rate(agent, env, steps: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
+def alternating_rates(runs: dict, rounds: int,
+                      updates: int) -> tuple[dict[str, list[float]], dict[str, float]]:
+    """Updates per second of each of ``runs`` (name -> a function of an update count), rounds alternating
+    between them after a warm-up (allocator, first-call dispatch): every round's rate and their medians."""
+    for fn in runs.values():
+        fn(20)
+    rates: dict[str, list[float]] = {name: [] for name in runs}
+    for _ in range(rounds):
+        for name, fn in runs.items():
+            rates[name].append(rate(fn, updates))
+    return rates, {name: round(statistics.median(values), 1) for name, values in rates.items()}
+
+
 def timing_arguments(description: str, updates: int, rounds: int, out: str,
                      parser: argparse.ArgumentParser | None = None) -> argparse.Namespace:
     """The command line of a timing benchmark; fixes the torch threads and seeds torch."""
@@ -142,9 +161,9 @@ DOMAINS = ("lilac/SawyerReach-v0", "lilac/HalfCheetahVel-v0", "lilac/HalfCheetah
            "lilac/MinitaurMass-v0", "lilac/OpenWorld-v0")
 
 
-def trained_agent(env_id: str, algo: str, overrides: dict, episodes: int):
-    """An agent of the domain's preset (``lilac train``'s resolution) over a replay of random episodes, its
-    counters past the random phase, and the length of the domain's episodes."""
+def filled_agent(env_id: str, algo: str, overrides: dict, episodes: int):
+    """An agent of the domain's preset (``lilac train``'s resolution) over a replay of random episodes, stored
+    as the loop stores them, and the length of the domain's episodes."""
     env = gym.make(env_id)
     agent = algorithm(algo).agent(env.observation_space, env.action_space,
                                   resolve_config(env_id, algo, overrides), 0)
@@ -152,17 +171,10 @@ def trained_agent(env_id: str, algo: str, overrides: dict, episodes: int):
     rng = np.random.default_rng(0)
     lengths = []
     for number in range(1, episodes + 1):
-        agent.begin_episode(obs, info)
-        for _ in range(10_000):
-            action = rng.uniform(env.action_space.low, env.action_space.high).astype(np.float32)
-            next_obs, reward, terminated, truncated, info = env.step(action)
-            agent.record(obs, action, reward, next_obs, terminated, truncated, info)
-            obs = next_obs
-            if terminated or truncated:
-                break
+        obs, info, ended = random_episode(agent, env, obs, info, rng)
         lengths.append(len(agent.recorder))
         agent.store_episode(number, agent.episode_extras())
-        if terminated or truncated:
+        if ended:
             obs, info = env.reset()
     env.close()
     return agent, int(np.median(lengths))
@@ -196,17 +208,11 @@ def domain_costs(args: argparse.Namespace) -> None:
               "machine": machine_facts(args.threads), "episodes": args.episodes, "variants": variants,
               "domains": {}}
     for env_id in args.envs or DOMAINS:
-        agents = {"sac": trained_agent(env_id, "sac", {}, args.episodes)}
-        agents.update({name: trained_agent(env_id, "lilac", overrides, args.episodes)
+        agents = {"sac": filled_agent(env_id, "sac", {}, args.episodes)}
+        agents.update({name: filled_agent(env_id, "lilac", overrides, args.episodes)
                        for name, overrides in variants.items()})
         runs = {name: episode_updates(agent, length) for name, (agent, length) in agents.items()}
-        for fn in runs.values():  # warm-up: allocator, first-call dispatch
-            fn(20)
-        rates = {name: [] for name in runs}
-        for _ in range(args.rounds):
-            for name, fn in runs.items():
-                rates[name].append(rate(fn, args.updates))
-        medians = {name: round(statistics.median(values), 1) for name, values in rates.items()}
+        rates, medians = alternating_rates(runs, args.rounds, args.updates)
         report["domains"][env_id] = {
             "episode_length": agents["sac"][1], "updates_per_s": medians, "updates_per_s_rounds": rates,
             "cost_over_sac": {name: round(medians["sac"] / medians[name], 2) for name in variants}}
@@ -242,13 +248,7 @@ def main() -> None:
             "ours_lilac_late": lambda n: [lilac_late.update() for _ in range(n)],
             "ours_sac_medium": at_medium_precision(lambda n: [sac_medium.update() for _ in range(n)]),
             "ours_lilac_medium": at_medium_precision(lambda n: [lilac_medium.update() for _ in range(n)])}
-    for fn in runs.values():  # warm-up: allocator, first-call dispatch
-        fn(20)
-    rates = {name: [] for name in runs}
-    for _ in range(args.rounds):
-        for name, fn in runs.items():
-            rates[name].append(rate(fn, args.updates))
-    medians = {name: round(statistics.median(values), 1) for name, values in rates.items()}
+    rates, medians = alternating_rates(runs, args.rounds, args.updates)
     acting = {"ours_sac_halfcheetah": round(acting_rate(sac, sac_env, 2000), 1),
               "ours_lilac_halfcheetahvel": round(acting_rate(lilac_agent, lilac_env, 2000), 1)}
     report = {
