@@ -52,3 +52,32 @@ def test_names_what_decides_the_rounding_of_a_runs_rows(tmp_path):
     assert facts["torch_cpu_capability"] == torch.backends.cpu.get_cpu_capability()
     # oneDNN names an instruction set on any x86 machine torch runs on.
     assert facts["onednn_isa"] != "unknown"
+
+
+def test_names_each_fact_that_decides_the_rounding_and_skips_those_a_record_predates():
+    here = machine.machine_facts(1)
+    assert machine.rounding_differences(here) == []
+    other = {**here, "vector_extensions": ["avx2", "avx512f"], "onednn_isa": "Intel AVX-512"}
+    assert machine.rounding_differences(other) == [
+        f"vector_extensions ['avx2', 'avx512f'] there, {here['vector_extensions']!r} here",
+        f"onednn_isa 'Intel AVX-512' there, {here['onednn_isa']!r} here"]
+    # A record from before the instruction-set fields compares its processor only.
+    assert machine.rounding_differences({"processor": here["processor"]}) == []
+
+
+def test_a_run_resumed_on_another_instruction_set_says_so(tmp_path, capsys):
+    import json
+
+    from lilac.train import train
+    from tests.runs import point_reach_spec, tiny_overrides
+
+    spec = point_reach_spec(tmp_path, "sac", "run", tiny_overrides("sac"), total_steps=50)
+    train(spec)
+    config = tmp_path / "run/config.json"
+    stored = json.loads(config.read_text())
+    stored["machine"]["onednn_isa"] = "Intel AVX-512"
+    config.write_text(json.dumps(stored))
+    capsys.readouterr()
+    spec.total_steps = 100
+    train(spec, resume=True)
+    assert "recorded on another instruction set (onednn_isa 'Intel AVX-512' there" in capsys.readouterr().err

@@ -16,7 +16,8 @@ from lilac.runconfig import RunError, RunSpec, build_config, validate_spec, with
 #: ``lilac config ENV --algo lilac`` of every environment as Appendix B and Algorithm 1 read, recorded before
 #: the recommended configuration became the default.
 #: Fields added since the record, each at the value under which LILAC trains as it did before the field.
-LATER_FIELDS = {"freeze_scales": False, "model_every": 1, "posterior_fraction": 0.0}
+LATER_FIELDS = {"freeze_scales": False, "model_every": 1, "posterior_fraction": 0.0,
+                "portable_kernels": False}
 PAPER = {env_id: {**recorded, **LATER_FIELDS} for env_id, recorded in json.loads(
     (Path(__file__).parent / "data/lilac_paper_configs.json").read_text()).items()}
 
@@ -81,7 +82,7 @@ def test_a_lilac_run_older_than_the_recommended_defaults_reads_as_it_was_trained
     recommended = dataclasses.asdict(resolve_config("lilac/SawyerReach-v0", "lilac"))
     assert {k: recommended[k] for k in LILACConfig.PREDATED} == {
         "standardize_obs": True, "rl_episodes": 64, "encoder_pool": "attention", "train_latent": "mean",
-        "freeze_scales": False, "model_every": 1, "posterior_fraction": 0.0}
+        "freeze_scales": False, "model_every": 1, "posterior_fraction": 0.0, "portable_kernels": True}
 
 
 def test_a_resume_from_python_refuses_a_preset_too(tmp_path):

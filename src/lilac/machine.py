@@ -14,6 +14,7 @@ import platform
 import re
 import subprocess
 import sys
+from collections.abc import Mapping
 from pathlib import Path
 
 import torch
@@ -70,3 +71,15 @@ def machine_facts(torch_threads: int | None = None) -> dict[str, object]:
             "vector_extensions": vector_extensions(),
             "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
             "onednn_isa": onednn_isa()}
+
+
+#: The facts of ``machine_facts`` that decide how a run's rows round.
+ROUNDING_FACTS = ("processor", "vector_extensions", "torch_cpu_capability", "onednn_isa")
+
+
+def rounding_differences(recorded: Mapping[str, object]) -> list[str]:
+    """How the machine that ``recorded`` describes differs from this one in what decides a run's rows, one
+    phrase a fact (empty if alike); a fact the record predates is not compared."""
+    here = machine_facts()
+    return [f"{key} {recorded[key]!r} there, {here[key]!r} here" for key in ROUNDING_FACTS
+            if key in recorded and recorded[key] != here[key]]

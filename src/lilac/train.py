@@ -45,6 +45,7 @@ from lilac.checkpoint import (
     write_checkpoint,
 )
 from lilac.io import WriteError, atomic_write_bytes
+from lilac.machine import rounding_differences
 from lilac.rollout import (
     env_state,
     first_reset,
@@ -191,6 +192,11 @@ class Trainer:
         config["total_steps"] = spec.total_steps
         # The run keeps its own config.json and fingerprint, so that its checkpoints stay its own.
         trainer = cls(spec, config, hyper, config_fingerprint(stored))
+        unlike = rounding_differences(stored.get("machine", {}))
+        if unlike and (out / CHECKPOINT_NAME).exists():
+            print(f"lilac: {out} was recorded on another instruction set ({'; '.join(unlike)}): the rows it "
+                  f"writes from here on may round differently from an uninterrupted run's there",
+                  file=sys.stderr)
         if (out / CHECKPOINT_NAME).exists():
             with trainer.on_device():
                 trainer._restore(load_checkpoint(out / CHECKPOINT_NAME, trainer.fingerprint))

@@ -10,10 +10,12 @@ from lilac.agents.distributions import DiagGaussian, product
 from lilac.agents.lilac import (
     EncodedEpisodes,
     EpisodeEncoder,
+    LatentPrior,
     LILACAgent,
     LILACConfig,
     RLEpisodes,
     Windows,
+    portable_softmax,
     transition_rows,
 )
 from lilac.agents.sac import SACAgent, SACConfig, SoftActorCritic
@@ -148,6 +150,21 @@ def test_attention_pool_weighs_transitions_by_their_scores():
     assert not torch.allclose(encoder(transitions[:1], mask[:1]).mean, mean_pool.mean)
     with torch.no_grad():      # an all-padding row pools to zero features rather than NaN
         assert torch.isfinite(encoder(transitions[:1], torch.zeros(1, 7)).mean).all()
+
+
+def test_the_portable_kernels_compute_the_same_softmax_and_lstm():
+    scores = torch.randn(5, 150) * 30.0
+    torch.testing.assert_close(portable_softmax(scores, dim=1), torch.softmax(scores, dim=1))
+    torch.manual_seed(0)
+    portable = LatentPrior(4, 16, portable=True)
+    fused = copy.deepcopy(portable)
+    fused.portable = False
+    previous = torch.randn(3, 5, 4)
+    state = portable.initial_state(3)
+    enabled = torch.backends.mkldnn.enabled
+    torch.testing.assert_close(portable(previous, state)[0].mean, fused(previous, state)[0].mean)
+    # The switch holds inside the prior only: the caller's oneDNN setting is as it was.
+    assert torch.backends.mkldnn.enabled == enabled
 
 
 @pytest.mark.parametrize("pool", ["mean", "attention"])

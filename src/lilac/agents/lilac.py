@@ -31,7 +31,7 @@ Parts, and the choices where the paper is silent:
 - The Open World's segments end without termination, so a segment's last transition bootstraps V(s', z)
   with its own episode's z although s' starts the next segment (one transition in 100; the paper is silent).
 
-The recommended configuration, the defaults, turns on four switches (``--preset paper`` turns them off;
+The recommended configuration, the defaults, turns on five switches (``--preset paper`` turns them off;
 docs/algorithms.md and docs/experiments.md have what each does to the returns):
 
 - ``standardize_obs``: the actor and critic read s in units of its running spread, the latent's scale.
@@ -41,6 +41,9 @@ docs/algorithms.md and docs/experiments.md have what each does to the returns):
   episode's few telling transitions can outweigh the rest.
 - ``train_latent="mean"``: J_Q and J_pi read the posterior's mean, the noiseless kind of latent the policy
   acts with (Algorithm 1: a sample; or ``"prior"``, the prior mean the policy acted with, no hindsight).
+- ``portable_kernels``: the two operations whose rounding moves with the processor's vector width (torch's
+  fused softmax, oneDNN's LSTM) run as exp over sum and on torch's own LSTM kernels, so that a seed writes
+  the same rows on AVX2 and AVX-512 machines; it changes no formula.
 
 Options off by default:
 
@@ -61,6 +64,8 @@ Options off by default:
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any, ClassVar
@@ -82,7 +87,7 @@ from lilac.agents.sac import SACConfig, SoftActorCritic
 #: Algorithm 1's values of the switches the recommended configuration turns on (``--preset paper``).
 ALGORITHM_1_SWITCHES: dict[str, Any] = {"standardize_obs": False, "rl_episodes": 0, "encoder_pool": "mean",
                                         "train_latent": "sample", "freeze_scales": False, "model_every": 1,
-                                        "posterior_fraction": 0.0}
+                                        "posterior_fraction": 0.0, "portable_kernels": False}
 ACT_LATENT_CHOICES = ("mean", "sample")
 TRAIN_LATENT_CHOICES = ("sample", "mean", "prior", "acted")
 #: Stored episodes encoded at once when every episode's latent is recomputed (bounds the memory it takes).
@@ -93,7 +98,7 @@ ENCODER_POOL_CHOICES = ("mean", "attention")
 @dataclass
 class LILACConfig(SACConfig):
     """LILAC hyperparameters: SAC's, plus the latent variable model's. The defaults are the configuration the
-    project recommends; ``--preset paper`` turns its four switches back to Algorithm 1's
+    project recommends; ``--preset paper`` turns its five switches back to Algorithm 1's
     (``ALGORITHM_1_SWITCHES``)."""
 
     standardize_obs: bool = hp(True, "actor and critic read observations in units of the running mean and "
@@ -134,6 +139,10 @@ class LILACConfig(SACConfig):
                               "train_latent 'acted'")
     freeze_scales: bool = hp(False, "the running standardisers stop at learning_starts, so the inputs of "
                                     "every network keep their units from then on")
+    portable_kernels: bool = hp(True, "the attention pool's softmax from exp and sum, and the prior's LSTM "
+                                      "on torch's own kernels, not oneDNN's: the operations whose rounding "
+                                      "moves with the processor's vector width, so that AVX2 and AVX-512 "
+                                      "machines write the same rows")
     filter_within_episode: bool = hp(False, "fuse the prior with the partial episode's posterior while "
                                             "acting")
     filter_every: int = hp(10, "steps between within-episode latent updates")
@@ -178,6 +187,28 @@ class LILACConfig(SACConfig):
         WeightSchedule(self.beta1), WeightSchedule(self.beta2)
 
 
+def portable_softmax(scores: torch.Tensor, dim: int) -> torch.Tensor:
+    """The softmax as exp over sum: torch's fused softmax kernel rounds differently on AVX2 and AVX-512
+    processors, exp and sum do not (``benchmarks/isa_ops.py``)."""
+    weights = torch.exp(scores - scores.amax(dim, keepdim=True))
+    return weights / weights.sum(dim, keepdim=True)
+
+
+@contextlib.contextmanager
+def without_onednn(active: bool = True) -> Iterator[None]:
+    """Inside the block (if ``active``), CPU operations run on torch's own kernels, not oneDNN's: oneDNN's
+    LSTM rounds differently with the instruction set it dispatches to, torch's does not."""
+    if not active:
+        yield
+        return
+    was = torch.backends.mkldnn.enabled
+    torch.backends.mkldnn.enabled = False
+    try:
+        yield
+    finally:
+        torch.backends.mkldnn.enabled = was
+
+
 class EpisodeEncoder(nn.Module):
     """q_phi(z | tau): per-transition features, pooled over the episode's valid steps, then a head
     (linear, or an MLP with ``pool_hidden``) to a Gaussian.
@@ -189,8 +220,9 @@ class EpisodeEncoder(nn.Module):
     """
 
     def __init__(self, transition_dim: int, hidden: list[int], latent_dim: int, pool_hidden: list[int],
-                 pool: str = "mean"):
+                 pool: str = "mean", portable: bool = True):
         super().__init__()
+        self.softmax = portable_softmax if portable else torch.softmax
         if pool not in ENCODER_POOL_CHOICES:
             raise ValueError(f"pool must be one of {ENCODER_POOL_CHOICES}, got {pool!r}")
         self.features = nn.Sequential(mlp(transition_dim, hidden[:-1], hidden[-1]), nn.ReLU())
@@ -220,7 +252,7 @@ class EpisodeEncoder(nn.Module):
             # A large finite fill rather than -inf keeps an all-padding row finite: its softmax is
             # uniform, and the mask then zeroes it.
             scores = self.transition_scores(features).masked_fill(mask == 0, -1e9)
-            pooled = (features * (torch.softmax(scores, dim=1) * mask).unsqueeze(-1)).sum(1)
+            pooled = (features * (self.softmax(scores, dim=1) * mask).unsqueeze(-1)).sum(1)
         return self.from_pooled_features(pooled)
 
 
@@ -314,18 +346,21 @@ def transition_rows(obs, action, reward, next_obs) -> tuple[torch.Tensor, torch.
 class LatentPrior(nn.Module):
     """p_psi(z^i | z^{i-1}, h_{i-1}): an LSTM over episode latents."""
 
-    def __init__(self, latent_dim: int, hidden: int):
+    def __init__(self, latent_dim: int, hidden: int, portable: bool = True):
         super().__init__()
         self.lstm = nn.LSTM(latent_dim, hidden, batch_first=True)
         self.head = nn.Linear(hidden, 2 * latent_dim)
         self.hidden = hidden
+        self.portable = portable
 
     def initial_state(self, batch: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
         return torch.zeros(1, batch, self.hidden), torch.zeros(1, batch, self.hidden)
 
     def forward(self, previous_z: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]):
         """``previous_z`` (batch, steps, latent) -> (prior over the next latents, final state)."""
-        out, state = self.lstm(previous_z, state)
+        # The kernels are chosen at the forward pass, the backward pass runs those of its forward.
+        with without_onednn(self.portable):
+            out, state = self.lstm(previous_z, state)
         return DiagGaussian.from_params(self.head(out)), state
 
 
@@ -407,9 +442,10 @@ class LILACAgent(OffPolicyAgent):
             episode_extras={"h": config.prior_hidden, "c": config.prior_hidden}), seed)
         self.sac = SoftActorCritic(self.obs_dim + latent, action_space, config)
         self.encoder = EpisodeEncoder(2 * self.obs_dim + action_dim + 1, list(config.encoder_hidden), latent,
-                                      list(config.encoder_pool_hidden), config.encoder_pool)
+                                      list(config.encoder_pool_hidden), config.encoder_pool,
+                                      config.portable_kernels)
         self.decoder = Decoder(self.obs_dim, action_dim, latent, list(config.decoder_hidden))
-        self.prior = LatentPrior(latent, config.prior_hidden)
+        self.prior = LatentPrior(latent, config.prior_hidden, config.portable_kernels)
         self.optimizer = make_adam(self.sac.param_groups(config) + [
             {"params": list(self.encoder.parameters()), "lr": config.lr_encoder},
             {"params": list(self.decoder.parameters()), "lr": config.lr_decoder},
