@@ -63,6 +63,8 @@ LILAC_OPTIONS = {
 }
 
 
+#: What a run at its preset's sizes changes, so that a few hundred steps reach its first gradient steps.
+EARLY_LEARNING = {"random_steps": 200, "learning_starts": 200}
 #: Each real simulator and the steps its runs take (past their first gradient steps).
 SIMULATORS = (("SawyerReach", 600), ("HalfCheetahVel", 400), ("HalfCheetahWindVel", 400),
               ("MinitaurMass", 400), ("OpenWorld", 400))
@@ -85,10 +87,12 @@ def runs() -> dict[str, dict]:
         listed["PointReach/lilac-default"] = {"env_id": "lilac/PointReach-v0",
                                               "env_kwargs": {"episode_steps": 25}, "algo": "lilac",
                                               "steps": 500, "overrides": {}, "preset": "default"}
-        # The defaults on every simulator: their kernels round alike on AVX2 and AVX-512 processors.
+        # The defaults on every simulator at their presets' sizes, learning from step 200: their rows are
+        # those an AVX2 and an AVX-512 processor both write (docs/testing.md).
         for env, steps in SIMULATORS:
             listed[f"{env}/lilac-default"] = {"env_id": f"lilac/{env}-v0", "env_kwargs": {}, "algo": "lilac",
-                                              "steps": steps, "overrides": {}, "preset": "default"}
+                                              "steps": steps, "overrides": EARLY_LEARNING, "preset": "default",
+                                              "sizes": "preset"}
     return listed
 
 
@@ -106,7 +110,8 @@ def train_all(scratch: Path) -> dict[str, str]:
         fields = algorithm(run["algo"]).config.__dataclass_fields__
         spec = RunSpec(env_id=run["env_id"], algo=run["algo"], seed=1, total_steps=run["steps"],
                        out=scratch / name, env_kwargs=run["env_kwargs"],
-                       overrides={**{k: v for k, v in SMALL.items() if k in fields},
+                       overrides={**{k: v for k, v in SMALL.items()
+                                     if k in fields and run.get("sizes") != "preset"},
                                   **run.get("overrides", {})},
                        progress=False, tensorboard=False,
                        **({"preset": run["preset"]} if "preset" in RunSpec.__dataclass_fields__ else {}))
