@@ -91,8 +91,8 @@ def runs() -> dict[str, dict]:
         # those an AVX2 and an AVX-512 processor both write (docs/testing.md).
         for env, steps in SIMULATORS:
             listed[f"{env}/lilac-default"] = {"env_id": f"lilac/{env}-v0", "env_kwargs": {}, "algo": "lilac",
-                                              "steps": steps, "overrides": EARLY_LEARNING, "preset": "default",
-                                              "sizes": "preset"}
+                                              "steps": steps, "overrides": EARLY_LEARNING,
+                                              "preset": "default", "sizes": "preset"}
     return listed
 
 

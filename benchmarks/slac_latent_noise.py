@@ -26,17 +26,17 @@ import torch
 import lilac  # noqa: F401  (registers the environments)
 from lilac.checkpoint import CHECKPOINT_NAME, read_checkpoint
 from lilac.io import atomic_write_bytes
-from lilac.presets import algorithm, resolve_config
-from lilac.runconfig import with_current_defaults
+from lilac.presets import algorithm
+from lilac.runconfig import load_stored_run
 
 
 def load_agent(run: Path):
-    config = json.loads((run / "config.json").read_text())
+    stored = load_stored_run(run)
+    config = stored.config
     if config["algo"] != "slac":
         raise SystemExit(f"{run} is a {config['algo']} run; this measures SLAC runs")
     env = gym.make(config["env_id"], **config["env_kwargs"])
-    # A run's own hyperparameters, read as today's code names them and with the values of any it predates.
-    hyper = resolve_config(config["env_id"], "slac", with_current_defaults(config)["hyperparameters"])
+    hyper = stored.hyperparameters
     agent = algorithm("slac").agent(env.observation_space, env.action_space, hyper, config["seed"])
     state = read_checkpoint(run / CHECKPOINT_NAME)
     agent.load_state_dict(state["agent"])

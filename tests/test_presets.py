@@ -7,11 +7,11 @@ from pathlib import Path
 
 import pytest
 
-from lilac.agents.lilac import LILACConfig
 from lilac.cli import main
 from lilac.experiments import ExperimentError, parse_experiment
+from lilac.migrations import PREDATED_IN_1, migrate
 from lilac.presets import PRESETS, resolve_config
-from lilac.runconfig import RunError, RunSpec, build_config, validate_spec, with_current_defaults
+from lilac.runconfig import RunError, RunSpec, build_config, validate_spec
 
 #: ``lilac config ENV --algo lilac`` of every environment as Appendix B and Algorithm 1 read, recorded before
 #: the recommended configuration became the default.
@@ -76,11 +76,10 @@ def test_a_resume_refuses_a_preset(tmp_path, capsys):
 def test_a_lilac_run_older_than_the_recommended_defaults_reads_as_it_was_trained():
     # A config.json from before the switches existed names none of them: it trained with Algorithm 1's.
     older = {"env_id": "lilac/SawyerReach-v0", "algo": "lilac", "hyperparameters": {}}
-    hyper = with_current_defaults(older)["hyperparameters"]
-    assert {k: hyper[k] for k in LILACConfig.PREDATED} == LILACConfig.PREDATED
+    hyper = migrate(older)["hyperparameters"]
     assert hyper == PAPER["lilac/SawyerReach-v0"]
     recommended = dataclasses.asdict(resolve_config("lilac/SawyerReach-v0", "lilac"))
-    assert {k: recommended[k] for k in LILACConfig.PREDATED} == {
+    assert {k: recommended[k] for k in PREDATED_IN_1["lilac"]} == {
         "standardize_obs": True, "rl_episodes": 64, "encoder_pool": "attention", "train_latent": "mean",
         "freeze_scales": False, "model_every": 1, "posterior_fraction": 0.0, "portable_kernels": True}
 

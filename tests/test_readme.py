@@ -106,7 +106,8 @@ def test_the_figure5_table_is_the_committed_report():
 
 def test_the_trained_agent_example_plays_lilac_evaluates_returns(tmp_path, capsys):
     from lilac.evaluate import EvaluationSpec, evaluate
-    from lilac.runconfig import RunSpec, with_current_defaults
+    from lilac.migrations import migrate
+    from lilac.runconfig import RunSpec
     from lilac.train import train
 
     # The committed `make run` LILAC, retrained from its config.json on a shorter budget (no checkpoint is
@@ -114,7 +115,7 @@ def test_the_trained_agent_example_plays_lilac_evaluates_returns(tmp_path, capsy
     config = json.loads((ROOT / "results/make-run/lilac/config.json").read_text())
     run = train(RunSpec(env_id=config["env_id"], algo=config["algo"], seed=config["seed"], total_steps=1500,
                         out=tmp_path / "lilac", env_kwargs=config["env_kwargs"],
-                        overrides=with_current_defaults(config)["hyperparameters"], progress=False,
+                        overrides=migrate(config)["hyperparameters"], progress=False,
                         tensorboard=False))
     block = next(b for b in python_blocks() if "lilac.load(" in b)
     assert '"runs/demo/pointreach-25-recommended/lilac"' in block

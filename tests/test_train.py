@@ -11,7 +11,7 @@ import torch
 import lilac.io
 from lilac.checkpoint import CHECKPOINT_NAME, read_checkpoint, write_checkpoint
 from lilac.presets import resolve_config
-from lilac.runconfig import RunError, config_fingerprint, with_current_defaults
+from lilac.runconfig import RunError, config_fingerprint
 from lilac.train import NonFiniteLossError, Trainer, train
 from tests.runs import point_reach_spec, rows, tiny_overrides
 
@@ -208,10 +208,10 @@ def test_mismatched_resume_is_refused(tmp_path):
 
 def test_run_older_than_a_hyperparameter_resumes_with_its_default(tmp_path):
     whole, spec = stopped_run(tmp_path, "lilac")
-    # As a version without ``encoder_pool_hidden`` would have written it (its default, [], is the old
-    # behaviour), with the checkpoint fingerprinted by that configuration.
+    # As a version without ``encoder_pool_hidden`` (and before ``config_version``) would have written it (its
+    # default, [], is the old behaviour), with the checkpoint fingerprinted by that configuration.
     stored = json.loads((spec.out / "config.json").read_text())
-    del stored["hyperparameters"]["encoder_pool_hidden"]
+    del stored["hyperparameters"]["encoder_pool_hidden"], stored["config_version"]
     (spec.out / "config.json").write_text(json.dumps(stored))
     checkpoint = read_checkpoint(spec.out / CHECKPOINT_NAME)
     checkpoint["fingerprint"] = config_fingerprint(stored)
@@ -221,33 +221,6 @@ def test_run_older_than_a_hyperparameter_resumes_with_its_default(tmp_path):
     spec.overrides = {**SMALL_LILAC, "encoder_pool_hidden": [8]}
     with pytest.raises(RunError, match=r"different .*encoder_pool_hidden: \[\] -> \[8\]"):
         train(spec, resume=True)
-
-
-def test_run_older_than_a_moved_default_resumes_with_its_earlier_value():
-    # SLAC's decoder learned its spread before ``decoder_std`` existed; new runs fix it at 0.1.
-    fresh = {"env_id": "lilac/PointReach-v0", "algo": "slac", "hyperparameters": {}}
-    assert with_current_defaults(fresh)["hyperparameters"]["decoder_std"] == 0.0
-    assert resolve_config("lilac/PointReach-v0", "slac").decoder_std == 0.1
-    given = {**fresh, "hyperparameters": {"decoder_std": 0.1}}
-    assert with_current_defaults(given)["hyperparameters"]["decoder_std"] == 0.1
-
-
-def test_run_that_stored_a_retired_option_resumes_only_where_it_was_off():
-    older = {"env_id": "lilac/PointReach-v0", "algo": "lilac",
-             "hyperparameters": {"predict_weight": 0.0, "predict_trains_decoder": True}}
-    hyper = with_current_defaults(older)["hyperparameters"]
-    assert "predict_weight" not in hyper and hyper == with_current_defaults(
-        {**older, "hyperparameters": {}})["hyperparameters"]
-    used = {**older, "hyperparameters": {"predict_weight": 1.0}}
-    with pytest.raises(RunError, match=r"trained with predict_weight=1\.0, an option .* no longer has"):
-        with_current_defaults(used)
-
-
-def test_run_written_under_an_earlier_name_reads_in_todays():
-    older = {"env_id": "lilac/PointReach-v0", "algo": "lilac",
-             "hyperparameters": {"standardize_rl_obs": True}}
-    hyper = with_current_defaults(older)["hyperparameters"]
-    assert hyper["standardize_obs"] is True and "standardize_rl_obs" not in hyper
 
 
 def test_non_finite_loss_stops_and_keeps_checkpoint(tmp_path):

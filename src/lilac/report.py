@@ -117,7 +117,18 @@ def read_run(folder: Path) -> Run:
         method = algo if method.endswith(f"-{algo}") else method
         environment = environment_name(env_id, env_kwargs)
     return Run(folder, environment, method, algo, env_id, env_kwargs, int(config.get("seed", 0)),
-               int(config.get("total_steps", 0)), config.get("hyperparameters", {}), steps, returns)
+               int(config.get("total_steps", 0)), trained_hyperparameters(folder, config), steps, returns)
+
+
+def trained_hyperparameters(folder: Path, config: Mapping[str, Any]) -> Mapping[str, Any]:
+    """The run's hyperparameters in today's version; as recorded where they no longer load (a run of an
+    option that left the code stays the record of what it ran)."""
+    from lilac.runconfig import RunError, load_stored_run
+
+    try:
+        return load_stored_run(folder).config["hyperparameters"]
+    except RunError:
+        return config.get("hyperparameters", {})
 
 
 def read_runs(root: Path) -> tuple[list[Run], list[Run]]:
@@ -139,21 +150,9 @@ def method_order(methods: Sequence[str]) -> list[str]:
     return sorted(methods, key=lambda m: (rank.get(m, len(rank)), m))
 
 
-def current_hyperparameters(run: Run) -> Mapping[str, Any]:
-    """The run's hyperparameters in today's names, with those it predates at the values it trained with."""
-    from lilac.runconfig import RunError, with_current_defaults
-
-    try:
-        return with_current_defaults({"env_id": run.env_id, "algo": run.algo, "env_kwargs": run.env_kwargs,
-                                      "seed": run.seed,
-                                      "hyperparameters": run.hyperparameters})["hyperparameters"]
-    except (RunError, ValueError, TypeError):
-        return run.hyperparameters
-
-
 def configuration(run: Run) -> str:
     """What must agree between the runs of one group: all of a run's configuration but its seed."""
-    return json.dumps([run.env_id, run.env_kwargs, run.algo, run.total_steps, current_hyperparameters(run)],
+    return json.dumps([run.env_id, run.env_kwargs, run.algo, run.total_steps, run.hyperparameters],
                       sort_keys=True, default=str)
 
 
@@ -282,7 +281,7 @@ def settings_beyond_defaults(run: Run) -> dict[str, Any]:
         defaults = vars(resolve_config(run.env_id, run.algo))
     except (ValueError, TypeError):
         return dict(run.hyperparameters)
-    return {k: v for k, v in current_hyperparameters(run).items() if defaults.get(k) != v}
+    return {k: v for k, v in run.hyperparameters.items() if defaults.get(k) != v}
 
 
 def describe_settings(settings: Mapping[str, Any], algo: str) -> str:

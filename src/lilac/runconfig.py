@@ -2,8 +2,8 @@
 
 Two runs are the same run when their environment (id or factory, and keyword arguments), algorithm, seed and
 resolved hyperparameters agree (``config_fingerprint``); a resume is refused otherwise, naming what differs.
-A configuration written by an older version resolves in today's names and with the behaviour it was trained
-with (``with_current_defaults``).
+A stored run is read once, by ``load_stored_run``: its ``config.json`` brought to today's
+``config_version`` (``lilac.migrations``) and its hyperparameters loaded strictly.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ import torch
 import lilac
 from lilac.agents.config import to_dict
 from lilac.machine import machine_facts
+from lilac.migrations import CONFIG_VERSION, LATER_IDENTITY, migrate, stored_hyperparameters
 from lilac.presets import PRESETS, algorithm, resolve_config
 
 
@@ -84,11 +85,6 @@ def package_versions() -> dict[str, str]:
 RUN_IDENTITY = ("env_id", "env_kwargs", "algo", "seed")
 
 
-#: Later parts of a run's identity, with the value every run had before they existed: counted only where a
-#: run differs from it, so that older runs keep their fingerprints and resume.
-LATER_IDENTITY: dict[str, Any] = {"imports": [], "segment_steps": None, "env_factory": False}
-
-
 def config_fingerprint(config: Mapping[str, Any]) -> str:
     identity = {k: config[k] for k in (*RUN_IDENTITY, "hyperparameters")}
     identity.update({k: config[k] for k, unset in LATER_IDENTITY.items() if config.get(k, unset) != unset})
@@ -139,31 +135,28 @@ def import_factory(name: str) -> EnvFactory:
     return target
 
 
-def without_retired(stored: Mapping[str, Any], retired: Mapping[str, Any]) -> dict[str, Any]:
-    """``stored`` without the fields that left the code, each of which it must hold at the value that
-    trains as today's code does: a run that used a retired option cannot be continued by this version."""
-    for name, neutral in retired.items():
-        if name in stored and stored[name] != neutral:
-            raise ValueError(f"the run was trained with {name}={stored[name]!r}, an option this version of "
-                             f"lilac no longer has (it trains as {name}={neutral!r})")
-    return {name: value for name, value in stored.items() if name not in retired}
+@dataclass(frozen=True)
+class StoredRun:
+    """A run folder's configuration as its ``config.json`` has it (``written``: its checkpoints carry that
+    file's fingerprint) and in today's version (``config``), with its hyperparameters loaded strictly."""
+
+    folder: Path
+    written: dict[str, Any]
+    config: dict[str, Any]
+    hyperparameters: Any
 
 
-def with_current_defaults(config: Mapping[str, Any]) -> dict[str, Any]:
-    """A stored configuration in today's names (its config class's ``RENAMED``), with any hyperparameter
-    it predates filled in with the behaviour the run was trained with: the field's default, or, where
-    the default has moved on, the value its config class lists in ``PREDATED``."""
+def load_stored_run(folder: Path | str) -> StoredRun:
+    """The run in ``folder``, as resume, ``lilac sweep``, ``lilac report``, ``lilac evaluate`` and
+    ``lilac.load`` read it; a ``RunError`` naming the file if it cannot be."""
+    path = Path(folder) / "config.json"
+    written = read_config(path)
     try:
-        config_class = algorithm(config["algo"]).config
-        renamed = getattr(config_class, "RENAMED", {})
-        stored = {renamed.get(name, name): value for name, value in config["hyperparameters"].items()}
-        stored = without_retired(stored, getattr(config_class, "RETIRED", {}))
-        earlier = {name: value for name, value in getattr(config_class, "PREDATED", {}).items()
-                   if name not in stored}
-        hyper = to_dict(resolve_config(config["env_id"], config["algo"], {**earlier, **stored}))
+        config = migrate(written)
+        hyper = stored_hyperparameters(config)
     except (ValueError, TypeError) as error:
-        raise RunError(f"the stored configuration no longer resolves: {error}") from None
-    return {**config, "hyperparameters": hyper}
+        raise RunError(f"{path} does not load: {error}") from None
+    return StoredRun(Path(folder), written, config, hyper)
 
 
 def describe_differences(stored: Mapping[str, Any], given: Mapping[str, Any]) -> str:
@@ -241,11 +234,12 @@ def check_identity(stored: Mapping[str, Any], spec: RunSpec) -> None:
 
 def build_config(spec: RunSpec) -> tuple[dict[str, Any], Any]:
     name = env_name(spec.env_id)
-    hyper = resolve_config(name, spec.algo, spec.overrides, spec.preset)
     env_kwargs, objects = recordable(spec.env_kwargs)
-    config = {"env_id": name, "env_kwargs": env_kwargs, "algo": spec.algo, "seed": spec.seed,
-              "total_steps": spec.total_steps, "hyperparameters": to_dict(hyper),
-              "oracle": algorithm(spec.algo).oracle, "torch_threads": spec.threads,
+    hyper = resolve_config(name, spec.algo, spec.overrides, spec.preset)
+    oracle = algorithm(spec.algo).oracle
+    config = {"config_version": CONFIG_VERSION, "env_id": name, "env_kwargs": env_kwargs, "algo": spec.algo,
+              "seed": spec.seed, "total_steps": spec.total_steps, "hyperparameters": to_dict(hyper),
+              "oracle": oracle, "torch_threads": spec.threads,
               "versions": package_versions(), "machine": machine_facts(spec.threads),
               "imports": list(spec.imports), "segment_steps": spec.segment_steps,
               "env_factory": callable(spec.env_id), "python_objects": objects}

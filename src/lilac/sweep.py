@@ -133,17 +133,11 @@ def cell_status(cell: Cell, root: Path) -> str:
 
 def identity_mismatch(cell: Cell, root: Path) -> str | None:
     """Why the run in ``cell``'s folder is not the cell's run, or None when it is."""
-    from lilac.runconfig import (
-        RunError,
-        build_config,
-        config_fingerprint,
-        read_config,
-        with_current_defaults,
-    )
+    from lilac.runconfig import RunError, build_config, config_fingerprint, load_stored_run
 
     folder = cell.folder(root)
     try:
-        stored = with_current_defaults(read_config(folder / "config.json"))
+        stored = load_stored_run(folder).config
         expected, _ = build_config(cell_spec(cell))
     except (RunError, ValueError, TypeError) as error:
         return str(error)
@@ -459,7 +453,10 @@ def run_ray(cells: list[Cell], options: SweepOptions, on_result: Callable[[Cell,
     # A local Ray gets room for --jobs cells of --threads CPUs each: a task asking for more CPUs than the
     # instance has would wait for ever.
     local_cpus = (options.jobs or os.cpu_count() or 1) * options.threads
-    init = {"address": options.ray_address} if options.ray_address else {"num_cpus": local_cpus}
+    # Ray's workers run at niceness 15; on a machine shared with other work a local Ray's cells would crawl
+    # where the local backend's run at the sweep's own priority. A cluster's nodes keep their own setting.
+    init = ({"address": options.ray_address} if options.ray_address
+            else {"num_cpus": local_cpus, "_system_config": {"worker_niceness": 0}})
     try:
         ray.init(include_dashboard=False, log_to_driver=False, configure_logging=False, **init)
     except (ConnectionError, RuntimeError, ValueError, TimeoutError) as error:

@@ -65,10 +65,9 @@ from lilac.runconfig import (
     config_fingerprint,
     describe_differences,
     import_factory,
-    read_config,
+    load_stored_run,
     resolve_device,
     validate_spec,
-    with_current_defaults,
 )
 from lilac.runlog import EpisodeLog, Scalars, task_columns
 
@@ -109,13 +108,13 @@ def restore_run(folder: Path, scratch: Path, threads: int = 1, factory: EnvFacto
     shutil.copy2(folder / "config.json", copy / "config.json")
     shutil.copy2(folder / "episodes.csv", copy / "episodes.csv")
     (copy / CHECKPOINT_NAME).symlink_to((folder / CHECKPOINT_NAME).resolve())
-    config = read_config(copy / "config.json")
+    config = load_stored_run(copy).config
     # An object only Python could pass is recorded by its repr: without it again, the resume refuses.
     recorded = {k: v for k, v in config["env_kwargs"].items() if k not in config.get("python_objects", [])}
     env = factory or (import_factory(config["env_id"]) if config.get("env_factory") else config["env_id"])
     spec = RunSpec(env_id=env, algo=config["algo"], seed=config["seed"],
                    total_steps=config["total_steps"], out=copy, env_kwargs={**recorded, **(env_kwargs or {})},
-                   overrides=with_current_defaults(config)["hyperparameters"], threads=threads,
+                   overrides=config["hyperparameters"], threads=threads,
                    progress=False, tensorboard=False, imports=tuple(config.get("imports", [])),
                    segment_steps=config.get("segment_steps"), device=device)
     return Trainer.resume(spec)
@@ -173,14 +172,15 @@ class Trainer:
                            f"those it was trained with, so leave the preset out of a resume")
         out = Path(spec.out)
         prepare_run_dir(out, resume=True)
-        stored = read_config(out / "config.json")
+        run = load_stored_run(out)
+        stored = run.written
         # The modules that register the run's environment, before its id is looked up.
         spec = dataclasses.replace(spec, imports=spec.imports or tuple(stored.get("imports", [])))
         if stored.get("env_factory") and spec.env_id == stored["env_id"]:
             spec = dataclasses.replace(spec, env_id=import_factory(stored["env_id"]))
         validate_spec(spec)
         check_identity(stored, spec)
-        trained = with_current_defaults(stored)
+        trained = run.config
         spec = dataclasses.replace(spec, overrides={**trained["hyperparameters"], **spec.overrides},
                                    env_kwargs={**stored["env_kwargs"], **spec.env_kwargs},
                                    segment_steps=spec.segment_steps or stored.get("segment_steps"))

@@ -68,7 +68,7 @@ import contextlib
 from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -146,15 +146,6 @@ class LILACConfig(SACConfig):
     filter_within_episode: bool = hp(False, "fuse the prior with the partial episode's posterior while "
                                             "acting")
     filter_every: int = hp(10, "steps between within-episode latent updates")
-
-    #: Earlier names of fields, which runs written under them are read with (``lilac.train``).
-    RENAMED: ClassVar[dict[str, str]] = {"standardize_rl_obs": "standardize_obs"}
-    #: What a run made before a field existed did (see ``lilac.runconfig.with_current_defaults``): the four
-    #: switches the defaults turn on were Algorithm 1's then.
-    PREDATED: ClassVar[dict[str, Any]] = dict(ALGORITHM_1_SWITCHES)
-    #: Fields that left the code, each with the value under which a run trained as today's code trains:
-    #: J_pred, measured worse on every domain it ran on (docs/experiments.md; its last code is 4d25254).
-    RETIRED: ClassVar[dict[str, Any]] = {"predict_weight": 0.0, "predict_trains_decoder": True}
 
     def __post_init__(self):
         super().__post_init__()

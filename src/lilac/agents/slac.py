@@ -72,7 +72,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -116,10 +116,6 @@ class SLACConfig(SACConfig):
                                "(0: sequence_length, the original)")
     decoder_std: float = hp(0.1, "fixed spread of the observation decoder, in the model's observation units "
                                  "(0: learned)")
-
-    #: Fields whose default differs from what a run made before the field existed did: such a run
-    #: resumes with this value (see ``lilac.train.with_current_defaults``).
-    PREDATED: ClassVar[dict[str, Any]] = {"decoder_std": 0.0}
 
     def __post_init__(self):
         super().__post_init__()
