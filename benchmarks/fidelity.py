@@ -173,7 +173,7 @@ def sb3_ppo_settings(config: Any) -> dict[str, Any]:
             "max_grad_norm": config.max_grad_norm, "normalize_advantage": True,
             "policy_kwargs": {"net_arch": {"pi": hidden, "vf": hidden}, "activation_fn": config.activation,
                               "log_std_init": config.init_log_std, "ortho_init": True},
-            "vec_normalize": {"norm_obs": config.normalize_obs, "norm_reward": config.normalize_reward,
+            "vec_normalize": {"norm_obs": config.standardize_obs, "norm_reward": config.normalize_reward,
                               "clip_obs": config.clip_obs, "clip_reward": config.clip_reward,
                               "gamma": config.gamma, "epsilon": NORM_EPS}}
 

@@ -108,3 +108,20 @@ def test_rewrite_brings_stored_files_to_todays_version_except_those_it_must_keep
     assert "checkpoint" in kept[checkpointed / "config.json"]
     # A second pass finds nothing to do.
     assert rewrite(tmp_path / "grid")[0] == []
+
+
+def test_version_2_gives_observation_standardisation_one_name():
+    slac = migrate({**unversioned("slac"), "config_version": 1, "hyperparameters": {
+        **migrations.version_1_defaults("slac", "lilac/PointReach-v0"), "standardize_observations": False}})
+    assert slac["hyperparameters"]["standardize_obs"] is False
+    assert "standardize_observations" not in slac["hyperparameters"]
+    stored_hyperparameters(slac)
+    ppo = migrate({**unversioned("ppo"), "config_version": 1, "hyperparameters": {
+        **migrations.version_1_defaults("ppo", "lilac/PointReach-v0"), "normalize_obs": False}})
+    assert ppo["hyperparameters"]["standardize_obs"] is False
+    assert "normalize_obs" not in ppo["hyperparameters"]
+    stored_hyperparameters(ppo)
+    # Unversioned files pass through both steps.
+    assert migrate(unversioned("slac"))["hyperparameters"]["standardize_obs"] is True
+    assert all(resolve_config("lilac/PointReach-v0", algo).standardize_obs == on
+               for algo, on in (("slac", True), ("ppo", True), ("sac", False), ("lilac", True)))

@@ -7,7 +7,8 @@ that names it) and never through today's defaults, whose later edits cannot reac
 
 A file of an earlier version is brought to today's by the steps of ``MIGRATIONS``, in order, each from one
 version to the next and naming what changed. A change that leaves today's files incomplete or misnamed (a
-field added, renamed, retired, a default moved) raises ``CONFIG_VERSION`` and adds its step here.
+field added, renamed or retired) raises ``CONFIG_VERSION`` and adds its step here; a moved default needs
+none, since every file of version 1 or later names the value its run trained with.
 
     python -m lilac.migrations results/     # rewrite every config.json below a folder in today's version
 """
@@ -25,7 +26,7 @@ from typing import Any
 
 from lilac.io import atomic_write_bytes
 
-CONFIG_VERSION = 1
+CONFIG_VERSION = 2
 
 #: Parts of a run's identity added after the first runs, with the value every run had before they existed:
 #: a fingerprint counts one only where a run differs from it, so that a run written before keeps its
@@ -78,6 +79,24 @@ def to_version_1(stored: dict[str, Any]) -> dict[str, Any]:
     return stored
 
 
+#: Observation standardisation's one name in every algorithm, from version 2: SLAC's model input and PPO's
+#: running normaliser had names of their own.
+RENAMED_IN_2 = {"slac": {"standardize_observations": "standardize_obs"},
+                "ppo": {"normalize_obs": "standardize_obs"}}
+
+
+def to_version_2(stored: dict[str, Any]) -> dict[str, Any]:
+    """1 to 2: SLAC's ``standardize_observations`` and PPO's ``normalize_obs`` become ``standardize_obs``.
+    SLAC had SAC's ``standardize_obs`` as well, always false (it refused true), which leaves first."""
+    renamed = RENAMED_IN_2.get(stored["algo"], {})
+    hyper = dict(stored["hyperparameters"])
+    if stored["algo"] == "slac":
+        if hyper.pop("standardize_obs", False):
+            raise ValueError("a SLAC run with SAC's standardize_obs true, which no version could train")
+    stored["hyperparameters"] = {renamed.get(name, name): value for name, value in hyper.items()}
+    return stored
+
+
 @dataclass(frozen=True)
 class Migration:
     version: int                                        # the version it produces
@@ -88,6 +107,8 @@ class Migration:
 MIGRATIONS = [
     Migration(1, "complete hyperparameters in today's names; the identity fields imports, segment_steps and "
                  "env_factory", to_version_1),
+    Migration(2, "SLAC's standardize_observations and PPO's normalize_obs renamed standardize_obs",
+              to_version_2),
 ]
 
 

@@ -56,7 +56,7 @@ def test_gae_refuses_a_rollout_whose_last_step_is_open():
 
 
 def test_agent_bootstraps_truncation_not_termination_and_runs_through_segments():
-    agent = _agent(n_steps=7, normalize_obs=False, normalize_reward=False)
+    agent = _agent(n_steps=7, standardize_obs=False, normalize_reward=False)
     rollouts = []
     agent.update = lambda: rollouts.append({k: v.copy() for k, v in agent.rollout.data.items()})
     o = [np.full(3, float(i)) for i in range(10)]

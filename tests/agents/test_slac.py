@@ -249,9 +249,6 @@ def test_filter_on_means_is_noiseless_and_conditions_on_its_means():
     assert not torch.equal(sampled.z1, sampled.z1_dist.mean)
     with pytest.raises(ValueError, match="critic_latent"):
         SLACConfig(critic_latent="mode")
-    # SAC's input option has no meaning for SLAC's latent critics; it is refused, not ignored.
-    with pytest.raises(ValueError, match="standardize_obs"):
-        SLACConfig(standardize_obs=True)
 
 
 def test_model_updates_every_n_gradient_steps_while_sac_updates_every_step():
@@ -310,7 +307,7 @@ def test_model_reads_observations_in_the_units_of_the_pretraining_data():
     plain = unit.filter((obs - agent.model.obs_mean) / agent.model.obs_std, action)
     torch.testing.assert_close(scaled.latent, plain.latent)
     raw = SLACAgent(_space(2), _space(2),
-                    SLACConfig(**{**config.__dict__, "standardize_observations": False}), 0)
+                    SLACConfig(**{**config.__dict__, "standardize_obs": False}), 0)
     raw.replay, raw.sampler.replay = agent.replay, agent.replay
     raw.sampler.refresh()
     raw.pretrain()

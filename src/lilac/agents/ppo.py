@@ -61,7 +61,7 @@ class PPOConfig:
     vf_coef: float = hp(0.5, "weight of the value loss in the summed loss whose gradient norm is clipped")
     max_grad_norm: float = hp(0.5, "clip the global gradient norm of each minibatch step to this")
     init_log_std: float = hp(0.0, "initial log standard deviation of the policy (state-independent)")
-    normalize_obs: bool = hp(True, "normalise observations by their running mean and variance")
+    standardize_obs: bool = hp(True, "observations in units of their running mean and spread")
     clip_obs: float = hp(10.0, "clip normalised observations to [-clip_obs, clip_obs]")
     normalize_reward: bool = hp(True, "divide rewards by the running std of the discounted return")
     clip_reward: float = hp(10.0, "clip normalised rewards to [-clip_reward, clip_reward]")
@@ -272,7 +272,7 @@ class PPOAgent:
         self.model = GaussianActorCritic(obs_dim, action_dim, config)
         # eps 1e-5 as in baselines' and SB3's PPO.
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.lr, eps=1e-5, foreach=True)
-        self.obs_normalizer = ObservationNormalizer(obs_dim, config.clip_obs, config.normalize_obs)
+        self.obs_normalizer = ObservationNormalizer(obs_dim, config.clip_obs, config.standardize_obs)
         self.reward_scaler = RewardScaler(config.gamma, config.clip_reward, config.normalize_reward)
         self.rollout = Rollout(config.n_steps, obs_dim, action_dim)
         # One generator draws the actions and the minibatch orders: the agent's randomness is its own.

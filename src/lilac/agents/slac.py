@@ -106,8 +106,8 @@ class SLACConfig(SACConfig):
                                  "unless actor_history is set")
     model_batch_size: int = hp(32, "sequences of each batch the model trains on (the first of the SAC batch)")
     pretrain_steps: int = hp(10_000, "model-only gradient steps before the first SAC update")
-    standardize_observations: bool = hp(True, "the model reads observations standardised by "
-                                              "the pre-training data's statistics")
+    standardize_obs: bool = hp(True, "the latent model reads observations standardised by the pre-training "
+                                     "data's statistics")
     model_update_every: int = hp(1, "gradient steps per latent-model update once RL runs "
                                     "(1: every step, as the original)")
     critic_latent: str = hp("sample", "what the critics read: a 'sample' of the filter (the original) "
@@ -127,9 +127,6 @@ class SLACConfig(SACConfig):
                              f"({self.sequence_length}), got {self.actor_history}")
         if self.decoder_std < 0:
             raise ValueError(f"decoder_std must be 0 (learned) or positive, got {self.decoder_std}")
-        if self.standardize_obs:
-            raise ValueError("standardize_obs is an option of SAC and LILAC, not of SLAC "
-                             "(its latent model's input units are set by standardize_observations)")
         check_fields(self, choices={"critic_latent": CRITIC_LATENT_CHOICES})
 
     @property
@@ -389,7 +386,7 @@ class SLACAgent(OffPolicyAgent):
     def pretrain(self) -> dict[str, float]:
         """Fix the model's observation units, then model-only gradient steps on the data collected so
         far, once, before RL starts."""
-        if self.config.standardize_observations:
+        if self.config.standardize_obs:
             self.model.set_observation_scale(self.replay.stored("obs"))
         metrics = MetricAccumulator()
         for _ in range(self.config.pretrain_steps):
