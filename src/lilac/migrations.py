@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import copy
 import dataclasses
+import functools
 import json
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -51,11 +52,16 @@ PREDATED_IN_1 = {"lilac": {"standardize_obs": False, "rl_episodes": 0, "encoder_
                  "slac": {"decoder_std": 0.0}}
 
 
+@functools.cache
+def version_1_table() -> dict[str, dict[str, dict[str, Any]]]:
+    return json.loads(VERSION_1_DEFAULTS.read_text())
+
+
 def version_1_defaults(algo: str, env_id: str) -> dict[str, Any]:
-    table = json.loads(VERSION_1_DEFAULTS.read_text())
+    table = version_1_table()
     if algo not in table:
         raise ValueError(f"unknown algorithm {algo!r}; available: {sorted(table)}")
-    return dict(table[algo].get(env_id, table[algo]["*"]))
+    return copy.deepcopy(table[algo].get(env_id, table[algo]["*"]))
 
 
 def to_version_1(stored: dict[str, Any]) -> dict[str, Any]:
